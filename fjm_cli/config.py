@@ -83,7 +83,7 @@ class PlantConfig(_Model):
 class SineReference(_Model):
     """q_ld = amplitude sin(frequency t + phase) + offset."""
 
-    kind: Literal["sine"] = "sine"
+    kind: Literal["sine"] = Field("sine", description="sine (the default)")
     amplitude: Finite = Field(0.2, description="[rad]")
     frequency: Positive = Field(1.0, description="[rad/s]")
     phase: Finite = Field(0.0, description="[rad]")
@@ -99,8 +99,10 @@ class SineTerm(_Model):
 class MultisineReference(_Model):
     """q_ld = offset + sum of sine terms (a richer, still smooth, excitation)."""
 
-    kind: Literal["multisine"]
-    terms: Annotated[list[SineTerm], Field(min_length=1)]
+    kind: Literal["multisine"] = Field(description="multisine")
+    terms: Annotated[list[SineTerm], Field(min_length=1)] = Field(
+        description="list of {amplitude, frequency, phase} terms"
+    )
     offset: Finite = Field(0.0, description="[rad]")
 
 
@@ -110,24 +112,24 @@ Reference = Annotated[SineReference | MultisineReference, Field(discriminator="k
 class GainsConfig(_Model):
     """Backstepping gains k1..k4 of eq. (7), (12), (19), (26)."""
 
-    k1: Positive = 1.75
-    k2: Positive = 1.75
-    k3: Positive = 1.75
-    k4: Positive = 1.75
+    k1: Positive = Field(1.75, description="k1 > 0 of eq. (7)")
+    k2: Positive = Field(1.75, description="k2 > 0 of eq. (12)")
+    k3: Positive = Field(1.75, description="k3 > 0 of eq. (19)")
+    k4: Positive = Field(1.75, description="k4 > 0 of eq. (26)")
 
 
 class ChebyshevConfig(_Model):
     """Chebyshev network, eq. (3)-(4), input the state x, T1(x) = x."""
 
-    kind: Literal["chebyshev"] = "chebyshev"
+    kind: Literal["chebyshev"] = Field("chebyshev", description="chebyshev (the default)")
     order: Annotated[int, Field(ge=1, le=30)] = Field(3, description="n, polynomial order")
 
 
 class RBFConfig(_Model):
     """Gaussian RBF network h_j = exp(-||x - c_j||^2 / (2 b^2)), input the state x."""
 
-    kind: Literal["rbf"]
-    nodes: Annotated[int, Field(ge=1, le=1000)] = 5
+    kind: Literal["rbf"] = Field(description="rbf")
+    nodes: Annotated[int, Field(ge=1, le=1000)] = Field(5, description="number of nodes")
     centers: Finite | list[Annotated[list[Finite], Field(min_length=4, max_length=4)]] = Field(
         0.0, description="one value for every coordinate of every centre, or a nodes x 4 list"
     )
@@ -201,17 +203,26 @@ class SimulationConfig(_Model):
         return round(self.duration / self.dt)
 
 
+MetricName = Literal[
+    "itae", "iae", "ise", "rmse", "max_abs_error", "max_ss_error", "control_energy", "max_abs_tau"
+]
+
+
 class Experiment(_Model):
     """One experiment: plant, reference, controller and simulation settings."""
 
-    name: Annotated[str, Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.+-]+$")] = (
-        "experiment"
+    name: Annotated[str, Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.+-]+$")] = Field(
+        "experiment", description="names output folders; letters, digits, _ . + -"
     )
-    description: str = ""
+    description: str = Field("", description="free text")
     plant: PlantConfig = Field(default_factory=PlantConfig)
     reference: Reference = Field(default_factory=SineReference)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    reported: dict[MetricName, Finite] = Field(
+        default_factory=dict,
+        description="published values of metrics for this experiment, shown beside ours",
+    )
 
     @field_validator("name")
     @classmethod

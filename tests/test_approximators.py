@@ -23,7 +23,9 @@ def test_chebyshev_basis_matches_numpy(x, order):
         for i in range(1, order + 1):
             coef = np.zeros(i + 1)
             coef[i] = 1.0
-            assert phi[1 + j * order + i - 1] == pytest.approx(npcheb.chebval(x[j], coef), abs=1e-10)
+            assert phi[1 + j * order + i - 1] == pytest.approx(
+                npcheb.chebval(x[j], coef), abs=1e-10
+            )
 
 
 def test_rbf_basis_matches_its_formula():

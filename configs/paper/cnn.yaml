@@ -1,0 +1,36 @@
+# The paper's CNN controller, section 4: k1..k4 = 1.75, n = 0.1, eta = 150, Gamma = 250,
+# Chebyshev order 3, x(0) = 0, q_ld = 0.2 sin(t). Plant and alpha_hat settings from Liu's
+# chap6_5 (notes.md). Horizon 30 s with steady state from 15 s: the paper states neither.
+name: paper-cnn
+description: "Backstepping + Chebyshev NN, the paper's settings"
+plant:
+  link_inertia: 1.35e-3
+  motor_inertia: 0.216
+  mass: 0.2
+  com_distance: 0.02
+  gravity: 9.8
+  stiffness: 7.47
+  initial_state: [0.0, 0.0, 0.0, 0.0]
+reference:
+  kind: sine
+  amplitude: 0.2
+  frequency: 1.0
+controller:
+  gains: {k1: 1.75, k2: 1.75, k3: 1.75, k4: 1.75}
+  approximator:
+    kind: chebyshev
+    order: 3
+  adaptation:
+    gamma: [250.0, 250.0, 250.0]
+    leakage: 0.1
+    eta: 150.0
+    alpha_init: 500.0
+    alpha_min: 1.0
+simulation:
+  dt: 1.0e-4
+  duration: 30.0
+  steady_state_from: 15.0
+  record_every: 10
+reported:               # section 4 of the paper
+  itae: 1.2748
+  max_ss_error: 0.0043

@@ -1,0 +1,1 @@
+"""The typer shell: one module per subcommand. Only this package imports typer."""

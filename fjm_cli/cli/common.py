@@ -1,0 +1,133 @@
+"""Shared option types, exit codes, error reporting and progress for the subcommands."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from fjm_cli.atomic import OutputDirError
+from fjm_cli.config import ExperimentError
+
+EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE = 0, 1, 2, 3
+
+out_console = Console()
+err_console = Console(stderr=True)
+
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        "-s",
+        metavar="PATH=VALUE",
+        help="Override a field by its dotted path, the value read as YAML, e.g. "
+        "--set controller.gains.k1=2.0 or --set controller.approximator.kind=rbf. Repeatable.",
+    ),
+]
+OutOption = Annotated[
+    Path | None, typer.Option("--out", "-o", help="Output folder.", file_okay=False)
+]
+ForceOption = Annotated[
+    bool, typer.Option("--force", "-f", help="Replace a non-empty output folder.")
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
+FormatOption = Annotated[
+    str, typer.Option("--format", help="Figure format: png or pdf.", case_sensitive=False)
+]
+
+
+def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+@contextmanager
+def invalid_input_exits() -> Iterator[None]:
+    """Turn the core's input errors into a clear message and exit code 2."""
+    try:
+        yield
+    except (ExperimentError, OutputDirError, ValueError) as err:
+        raise fail(str(err)) from None
+
+
+def check_format(fmt: str) -> str:
+    fmt = fmt.lower()
+    if fmt not in {"png", "pdf"}:
+        raise fail(f"--format {fmt!r}: expected png or pdf")
+    return fmt
+
+
+def interactive() -> bool:
+    """A progress bar only on a terminal, and never under CI."""
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+class LazyProgress:
+    """A rich progress bar that appears only once the work has taken more than ``delay`` s."""
+
+    def __init__(self, description: str, delay: float = 1.0, extra: str = "") -> None:
+        self.description = description
+        self.delay = delay
+        self.start = time.monotonic()
+        self.enabled = interactive()
+        self.progress: Progress | None = None
+        self.task: Any = None
+        self.extra = extra
+
+    def _ensure(self, total: int) -> None:
+        if self.progress is None and self.enabled and time.monotonic() - self.start > self.delay:
+            self.progress = Progress(
+                TextColumn("[bold]{task.description}"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TextColumn("{task.fields[extra]}"),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                console=err_console,
+                transient=True,
+            )
+            self.progress.start()
+            self.task = self.progress.add_task(self.description, total=total, extra=self.extra)
+
+    def update(self, done: int, total: int, extra: str | None = None) -> None:
+        self._ensure(total)
+        if self.progress is not None:
+            fields = {} if extra is None else {"extra": extra}
+            self.progress.update(self.task, completed=done, total=total, **fields)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
+
+    def __enter__(self) -> LazyProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def step_progress(bar: LazyProgress) -> Callable[[int, int], None]:
+    return lambda done, total: bar.update(done, total)
+
+
+def metrics_table(metrics: dict[str, Any], title: str) -> Table:
+    from fjm_cli.metrics import METRIC_UNITS
+
+    t = Table(title=title, show_header=True, header_style="bold")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    t.add_column("unit")
+    for k, v in metrics.items():
+        shown = "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
+        t.add_row(k, shown, METRIC_UNITS.get(k, "s" if k in {"t_end", "diverged_at"} else ""))
+    return t

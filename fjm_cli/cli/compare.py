@@ -1,0 +1,109 @@
+"""`fjm compare`: the same plant and reference under several controllers."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from fjm_cli.cli.common import (
+    EXIT_GATE,
+    EXIT_OK,
+    ForceOption,
+    FormatOption,
+    LazyProgress,
+    OutOption,
+    QuietOption,
+    SetOption,
+    check_format,
+    err_console,
+    fail,
+    invalid_input_exits,
+    out_console,
+)
+
+
+def compare(
+    experiments: Annotated[
+        list[Path], typer.Argument(help="Two or more experiment files.", metavar="A.yaml B.yaml")
+    ],
+    set_: SetOption = None,
+    out: OutOption = None,
+    gate: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated metrics: exit 3 unless the first experiment is strictly lower "
+            "than every other on each, e.g. --gate itae,max_ss_error.",
+        ),
+    ] = None,
+    force: ForceOption = False,
+    allow_mismatch: Annotated[
+        bool, typer.Option(help="Compare even if plant, reference or simulation differ.")
+    ] = False,
+    plots: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
+    fmt: FormatOption = "png",
+    quiet: QuietOption = False,
+) -> None:
+    """Run several experiments on equal terms; write comparison.csv, comparison.md, each run's
+    files under runs/, and figures in the style of the paper's Fig. 1-4 plus torque, network
+    outputs and adaptation. --set applies to every experiment.
+
+    Example: fjm compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml --gate itae
+    """
+    from fjm_cli.atomic import staged_dir
+    from fjm_cli.config import load_experiment
+    from fjm_cli.metrics import METRIC_KEYS
+    from fjm_cli.runs import check_comparable, rows_of, write_comparison
+    from fjm_cli.runs import gate as gate_check
+    from fjm_cli.simulate import simulate
+
+    fmt = check_format(fmt)
+    if len(experiments) < 2:
+        raise fail("compare needs at least two experiment files")
+    gate_metrics = [m.strip() for m in gate.split(",") if m.strip()] if gate else []
+    bad = [m for m in gate_metrics if m not in METRIC_KEYS]
+    if bad:
+        raise fail(
+            f"--gate: unknown metric(s) {', '.join(bad)}; choose from {', '.join(METRIC_KEYS)}"
+        )
+    with invalid_input_exits():
+        exps = [(str(p), load_experiment(p, set_ or [])) for p in experiments]
+        check_comparable(exps, same_terms=not allow_mismatch)
+        if out is None:
+            key = hashlib.sha256("".join(e.digest() for _, e in exps).encode()).hexdigest()[:8]
+            out = Path("results") / f"compare-{key}"
+        with staged_dir(out, force) as tmp:
+            results = []
+            total = sum(e.simulation.n_steps for _, e in exps)
+            with LazyProgress("compare") as bar:
+                base = 0
+                for _, exp in exps:
+
+                    def cb(done: int, _n: int, base: int = base) -> None:
+                        bar.update(base + done, total)
+
+                    results.append(simulate(exp, cb))
+                    base += exp.simulation.n_steps
+            write_comparison(tmp, results)
+            if plots:
+                from fjm_cli.plotting import all_figures
+
+                all_figures(results, tmp, fmt)
+    if not quiet:
+        typer.echo((out / "comparison.md").read_text())
+        out_console.print(f"wrote {out}/", highlight=False)
+    if gate_metrics:
+        ok, reasons = gate_check(rows_of(results), gate_metrics)
+        if not ok:
+            for r in reasons:
+                err_console.print(f"[bold red]gate failed:[/] {r}", highlight=False)
+            raise typer.Exit(EXIT_GATE)
+        if not quiet:
+            out_console.print(
+                f"gate passed: {results[0].name} is lower than every other on "
+                f"{', '.join(gate_metrics)}",
+                highlight=False,
+            )
+    raise typer.Exit(EXIT_OK)
