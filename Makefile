@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test lint format paper gate bench clean
+.PHONY: help install test lint format paper gate bench sweep-gains sweep-order clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -30,8 +30,9 @@ lint: $(STAMP)  ## ruff check
 format: $(STAMP)  ## ruff format
 	$(BIN)/ruff format fjm_cli tests bench
 
-bench: $(STAMP)  ## speed of the compiled loop against solve_ivp, measured in one run
+bench: $(STAMP)  ## speed: compiled loop against solve_ivp, and sweep throughput (ratios, one run)
 	$(BIN)/python bench/bench_loop.py
+	$(BIN)/python bench/bench_sweep.py
 
 clean:  ## remove results and caches (keeps .venv)
 	rm -rf results/* .pytest_cache .ruff_cache
@@ -44,3 +45,14 @@ paper: $(STAMP)  ## reproduce the paper's comparison (CNN, like-for-like RBF, Li
 gate: $(STAMP)  ## the CI comparison: CNN must beat Liu's RBF on ITAE and max steady-state error
 	$(FJM) compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml \
 		--gate itae,max_ss_error --out results/ci-gate --force --no-plots
+
+GAINS    := controller.gains.*=0.5:3.0:11
+LEAKAGES := controller.adaptation.leakage=0.01,0.02,0.05,0.1,0.2,0.5
+
+sweep-gains: $(STAMP)  ## k1..k4 together 0.5-3.0 x leakage 0.01-0.5, CNN and RBF: stability maps
+	$(FJM) sweep configs/paper/cnn.yaml --out results/sweeps/gains \
+		--param controller.approximator.kind=chebyshev,rbf --param '$(GAINS)' --param $(LEAKAGES)
+
+sweep-order: $(STAMP)  ## Chebyshev order 1-6 x leakage
+	$(FJM) sweep configs/paper/cnn.yaml --out results/sweeps/order \
+		--param controller.approximator.order=1,2,3,4,5,6 --param $(LEAKAGES)

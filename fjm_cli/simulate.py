@@ -71,14 +71,21 @@ def build(exp: Experiment) -> LoopSystem:
 
 
 def simulate(
-    experiment: Experiment | dict[str, Any] | str | Path, progress: ProgressFn | None = None
+    experiment: Experiment | dict[str, Any] | str | Path,
+    progress: ProgressFn | None = None,
+    record: bool = True,
 ) -> SimResult:
-    """Run one closed loop (fixed-step RK4, compiled) and return its result."""
+    """Run one closed loop (fixed-step RK4, compiled) and return its result.
+
+    With ``record=False`` only the first and last samples are kept (sweeps): the metrics, which
+    are accumulated over every step, are the same.
+    """
     exp = as_experiment(experiment)
     loop = build(exp)
     z = loop.z0.copy()
     s = exp.simulation
-    n_steps, every = s.n_steps, s.record_every
+    n_steps = s.n_steps
+    every = s.record_every if record else n_steps
     rec = np.full((n_steps // every + 1, N_SIGNALS), np.nan)
     acc = mt.new_accumulator()
     status, k = 0, 0

@@ -8,6 +8,7 @@ from fjm_cli import __version__
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
+from fjm_cli.cli.sweep import sweep
 from fjm_cli.cli.validate import validate
 
 app = typer.Typer(
@@ -39,5 +40,10 @@ def main(
 
 app.command()(run)
 app.command()(compare)
+app.command()(sweep)
 app.command()(plot)
 app.command()(validate)
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,119 @@
+"""`fjm sweep`: every combination of parameter values, in parallel, resumable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from fjm_cli.cli.common import (
+    EXIT_OK,
+    LazyProgress,
+    OutOption,
+    QuietOption,
+    SetOption,
+    invalid_input_exits,
+    out_console,
+)
+
+
+def sweep(
+    experiment: Annotated[Path, typer.Argument(help="Base experiment file (YAML).")],
+    param: Annotated[
+        list[str],
+        typer.Option(
+            "--param",
+            "-p",
+            metavar="PATH=VALUES",
+            help="A swept field: PATH=V1,V2,... (a list), PATH=START:STOP:NUM (evenly spaced) "
+            "or PATH=LO..HI (with --random). PATH may be a+b (set together) or a.b.* (every "
+            "field of a section, e.g. controller.gains.*). Repeatable; the grid is the product.",
+        ),
+    ],
+    set_: SetOption = None,
+    out: OutOption = None,
+    jobs: Annotated[
+        int | None, typer.Option("--jobs", "-j", help="Worker processes (default: all cores).")
+    ] = None,
+    random: Annotated[
+        int | None, typer.Option(help="Draw N random points instead of the full grid.")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of --random.")] = 0,
+    save_traces: Annotated[
+        bool, typer.Option(help="Write traces/point-NNNNN.h5 per point.")
+    ] = False,
+    executor: Annotated[
+        str, typer.Option(help="local (a process pool) or dask (a dask.distributed cluster).")
+    ] = "local",
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://10.0.0.1:8786.")
+    ] = None,
+    metric: Annotated[str, typer.Option(help="Metric of the summary and figures.")] = "itae",
+    plots: Annotated[bool, typer.Option(help="Draw the sweep figure when done.")] = True,
+    quiet: QuietOption = False,
+) -> None:
+    """Run every combination of the --param values; one row per point in DIR/results.csv.
+
+    Running the same command again continues an interrupted sweep: finished points are kept and
+    not computed again. A diverged point is a row with status diverged; a failing point is a
+    row with status error and its message. DIR defaults to results/sweeps/<name>-<hash>.
+
+    Example: fjm sweep configs/paper/cnn.yaml --param controller.gains.*=0.5:3.0:6
+    --param controller.adaptation.leakage=0.01,0.1
+    """
+    import hashlib
+    import json
+
+    from fjm_cli.config import load_experiment
+    from fjm_cli.sweep import run_sweep
+    from fjm_cli.sweep_summary import write_summary
+
+    if executor not in {"local", "dask"}:
+        raise typer.BadParameter("expected local or dask", param_hint="--executor")
+    with invalid_input_exits():
+        exp = load_experiment(experiment, set_ or [])
+        if out is None:
+            key = json.dumps([exp.digest(), param, random, seed])
+            out = (
+                Path("results/sweeps")
+                / f"{exp.name}-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+            )
+        with LazyProgress("sweep", delay=0.5) as bar:
+
+            def show(p) -> None:
+                bar.update(p.done, p.total, f"diverged {p.diverged}  errors {p.errors}")
+
+            folder, prog = run_sweep(
+                experiment,
+                param,
+                out,
+                set_,
+                jobs,
+                random,
+                seed,
+                save_traces,
+                executor,
+                scheduler,
+                show,
+            )
+        summary = write_summary(out, metric)
+        written = []
+        if plots:
+            from fjm_cli.sweep_plots import sweep_figures
+
+            try:
+                written = sweep_figures(out, out, "png", metric)
+            except ValueError:
+                written = []  # e.g. only categorical parameters: nothing to draw
+    if not quiet:
+        out_console.print(
+            f"{prog.total} points: {prog.total - prog.skipped} computed, {prog.skipped} resumed, "
+            f"{prog.diverged} diverged, {prog.errors} errors",
+            highlight=False,
+        )
+        typer.echo(summary)
+        for w in written:
+            out_console.print(f"wrote {w}", highlight=False)
+        out_console.print(f"wrote {folder.results}", highlight=False)
+    raise typer.Exit(EXIT_OK)

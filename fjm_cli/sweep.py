@@ -1,0 +1,459 @@
+"""Parameter sweeps: spec parsing, expansion, parallel execution and resume.
+
+No typer here. A sweep folder holds ``sweep.yaml`` (the base experiment and the spec) and
+``results.csv`` (one row per finished point, appended durably as each point finishes, rows of
+a killed run are never partial). Running the same sweep again continues it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fjm_cli.atomic import write_text
+from fjm_cli.config import (
+    ExperimentError,
+    dump_yaml,
+    load_yaml,
+    read_raw,
+    set_path,
+    valid_keys,
+    validate,
+)
+from fjm_cli.metrics import METRIC_KEYS
+
+RESULTS, SPEC = "results.csv", "sweep.yaml"
+STATUS_COLUMNS = ("status", "t_end", "diverged_at", *METRIC_KEYS, "error")
+
+
+class SweepError(ValueError):
+    """A bad sweep spec or a sweep folder that does not belong to this sweep."""
+
+
+# ------------------------------------------------------------------------------------ specs
+@dataclass(frozen=True)
+class Param:
+    """One swept dimension: a label (the path as written) and the concrete paths it sets."""
+
+    label: str
+    paths: tuple[tuple[str, ...], ...]
+    values: tuple[Any, ...] = ()  # grid values
+    low: float | None = None  # random range
+    high: float | None = None
+
+    @property
+    def is_range(self) -> bool:
+        return self.low is not None
+
+
+def _expand_paths(label: str, base: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
+    """`a.b.c`, `a.b.*` (every field of a.b) or `p1+p2` (several paths set together)."""
+    out: list[tuple[str, ...]] = []
+    for part in label.split("+"):
+        keys = part.strip().split(".")
+        if not all(keys):
+            raise SweepError(f"--param {label!r}: empty path component")
+        if "*" in keys[:-1]:
+            raise SweepError(f"--param {label!r}: '*' may only end a path (a.b.*)")
+        if keys[-1] == "*":
+            fields = valid_keys(keys[:-1], base)
+            if not fields:
+                raise SweepError(f"--param {label!r}: {'.'.join(keys[:-1])} is not a section")
+            out += [(*keys[:-1], f) for f in fields if f != "kind"]
+        else:
+            out.append(tuple(keys))
+    return tuple(out)
+
+
+def _number(text: str, spec: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise SweepError(f"--param {spec!r}: {text!r} is not a number") from None
+
+
+def parse_param(spec: str, base: dict[str, Any]) -> Param:
+    """PATH=V1,V2,...  |  PATH=START:STOP:NUM  |  PATH=LO..HI (with --random)."""
+    if "=" not in spec:
+        raise SweepError(f"--param {spec!r}: expected PATH=V1,V2,... or PATH=START:STOP:NUM")
+    label, _, rhs = spec.partition("=")
+    label, rhs = label.strip(), rhs.strip()
+    if not label or not rhs:
+        raise SweepError(f"--param {spec!r}: empty path or values")
+    paths = _expand_paths(label, base)
+    if ".." in rhs and ":" not in rhs and "," not in rhs:
+        lo_s, _, hi_s = rhs.partition("..")
+        lo, hi = _number(lo_s, spec), _number(hi_s, spec)
+        if not lo < hi:
+            raise SweepError(f"--param {spec!r}: range needs LO < HI")
+        return Param(label, paths, low=lo, high=hi)
+    if ":" in rhs:
+        parts = rhs.split(":")
+        if len(parts) != 3:
+            raise SweepError(f"--param {spec!r}: expected START:STOP:NUM")
+        start, stop = _number(parts[0], spec), _number(parts[1], spec)
+        try:
+            num = int(parts[2])
+        except ValueError:
+            raise SweepError(f"--param {spec!r}: NUM must be a whole number") from None
+        if num < 1:
+            raise SweepError(f"--param {spec!r}: NUM must be at least 1")
+        values = tuple(float(v) for v in np.linspace(start, stop, num))
+        return Param(label, paths, values=values)
+    values = []
+    for item in rhs.split(","):
+        if not item.strip():
+            raise SweepError(f"--param {spec!r}: empty value in the list")
+        values.append(load_yaml(item.strip()))
+    if len(set(map(repr, values))) != len(values):
+        raise SweepError(f"--param {spec!r}: repeated values")
+    return Param(label, paths, values=tuple(values))
+
+
+@dataclass(frozen=True)
+class Spec:
+    params: tuple[Param, ...]
+    random: int | None = None
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "params": [
+                {"path": p.label, "values": list(p.values)}
+                if not p.is_range
+                else {"path": p.label, "range": [p.low, p.high]}
+                for p in self.params
+            ],
+            "random": self.random,
+            "seed": self.seed,
+        }
+
+
+def parse_spec(
+    specs: list[str], base: dict[str, Any], random: int | None = None, seed: int = 0
+) -> Spec:
+    if not specs:
+        raise SweepError("a sweep needs at least one --param")
+    params = tuple(parse_param(s, base) for s in specs)
+    for p in params:  # the paths must exist in the schema (values are checked per point)
+        probe = p.values[0] if p.values else p.low
+        for keys in p.paths:
+            try:
+                set_path(json.loads(json.dumps(base)), list(keys), probe, "--param", p.label)
+            except ExperimentError as err:
+                raise SweepError(str(err).replace("--set", "--param")) from None
+    labels = [p.label for p in params]
+    if len(set(labels)) != len(labels):
+        raise SweepError(f"--param paths repeat: {labels}")
+    if random is None and any(p.is_range for p in params):
+        bad = next(p.label for p in params if p.is_range)
+        raise SweepError(f"--param {bad}: a LO..HI range needs --random N")
+    if random is not None and random < 1:
+        raise SweepError("--random N needs N >= 1")
+    return Spec(params, random, seed)
+
+
+def expand(spec: Spec) -> list[tuple[Any, ...]]:
+    """The points: the product of the grids, or ``random`` draws (uniform in each range,
+    uniform choice in each list) from a generator seeded by ``seed``."""
+    if spec.random is None:
+        return list(itertools.product(*(p.values for p in spec.params)))
+    rng = np.random.default_rng(spec.seed)
+    points = []
+    for _ in range(spec.random):
+        point = []
+        for p in spec.params:
+            if p.is_range:
+                point.append(float(rng.uniform(p.low, p.high)))
+            else:
+                point.append(p.values[int(rng.integers(len(p.values)))])
+        points.append(tuple(point))
+    return points
+
+
+# ----------------------------------------------------------------------------- one point
+def point_experiment(base: dict[str, Any], spec: Spec, values: tuple[Any, ...], source: str):
+    data = json.loads(json.dumps(base))
+    for p, v in zip(spec.params, values, strict=True):
+        for keys in p.paths:
+            set_path(data, list(keys), v, source, f"{p.label}={v}")
+    where = ", ".join(f"{p.label}={v}" for p, v in zip(spec.params, values, strict=True))
+    return validate(data, f"{source} [{where}]")
+
+
+def run_point(
+    base: dict[str, Any],
+    spec: Spec,
+    index: int,
+    values: tuple[Any, ...],
+    source: str,
+    trace_dir: str | None,
+) -> dict[str, Any]:
+    """Compute one point; never raises. Returns its row (without the swept columns)."""
+    from fjm_cli.simulate import simulate
+
+    log = os.environ.get("FJM_SWEEP_LOG")
+    if log:  # audit trail of computed points (used by the resume test)
+        with open(log, "a") as fh:
+            fh.write(f"{index}\n")
+    row: dict[str, Any] = dict.fromkeys(STATUS_COLUMNS)
+    try:
+        exp = point_experiment(base, spec, values, source)
+        result = simulate(exp, record=trace_dir is not None)
+        row.update(result.metrics)
+        if trace_dir is not None:
+            from fjm_cli.trace import write_trace
+
+            write_trace(Path(trace_dir) / f"point-{index:05d}.h5", result)
+    except ExperimentError as err:
+        row.update(status="error", error=str(err).replace("\n", " | "))
+    except Exception as err:  # an isolated failure must not take the sweep down
+        tb = traceback.format_exception_only(type(err), err)[-1].strip()
+        row.update(status="error", error=tb)
+    return row
+
+
+# ---------------------------------------------------------------------------- the folder
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+@dataclass
+class SweepFolder:
+    folder: Path
+    spec: Spec
+    base: dict[str, Any]
+    source: str
+    header: list[str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.header = ["point", *(p.label for p in self.spec.params), *STATUS_COLUMNS]
+
+    @property
+    def results(self) -> Path:
+        return self.folder / RESULTS
+
+    def manifest(self) -> dict[str, Any]:
+        return {"base": self.base, "source": self.source, "spec": self.spec.to_dict()}
+
+    def prepare(self) -> dict[int, dict[str, str]]:
+        """Create or check the folder; return the finished rows by point index."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        spec_file = self.folder / SPEC
+        if spec_file.exists():
+            old = load_yaml(spec_file.read_text()) or {}
+            mine = self.manifest()
+            for key in ("base", "spec"):
+                if json.dumps(old.get(key), sort_keys=True) != json.dumps(
+                    mine[key], sort_keys=True
+                ):
+                    what = "base experiment" if key == "base" else "sweep spec"
+                    raise SweepError(
+                        f"{self.folder}: holds a sweep with a different {what}; "
+                        "choose another --out (or delete the folder to start over)"
+                    )
+        else:
+            if self.results.exists() or any(self.folder.iterdir()):
+                raise SweepError(f"{self.folder}: not empty and not a sweep folder")
+            write_text(spec_file, dump_yaml(self.manifest()))
+        return self._load_rows()
+
+    def _load_rows(self) -> dict[int, dict[str, str]]:
+        if not self.results.exists():
+            write_text(self.results, ",".join(self.header) + "\n")
+            return {}
+        raw = self.results.read_bytes()
+        complete = raw[: raw.rfind(b"\n") + 1] if b"\n" in raw else b""
+        if len(complete) != len(raw):  # a kill mid-write: drop the partial line
+            with open(self.results, "r+b") as fh:
+                fh.truncate(len(complete))
+        reader = csv.DictReader(io.StringIO(complete.decode()))
+        if reader.fieldnames != self.header:
+            raise SweepError(f"{self.results}: columns do not match this sweep")
+        rows = {}
+        for row in reader:
+            if row.get("status") in {"ok", "diverged", "error"}:
+                rows[int(row["point"])] = row
+        return rows
+
+    def append(self, index: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
+        """Append one row with a single write, then fsync: a row is whole or absent."""
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(
+            [index, *(_cell(v) for v in values), *(_cell(row.get(c)) for c in STATUS_COLUMNS)]
+        )
+        fd = os.open(self.results, os.O_WRONLY | os.O_APPEND)
+        try:
+            os.write(fd, buf.getvalue().encode())
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def finalize(self) -> None:
+        """Rewrite results.csv sorted by point (atomically) once every point is done."""
+        rows = self._load_rows()
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.header, lineterminator="\n")
+        w.writeheader()
+        for i in sorted(rows):
+            w.writerow(rows[i])
+        write_text(self.results, buf.getvalue())
+
+
+# ------------------------------------------------------------------------------ execution
+@dataclass
+class Progress:
+    done: int = 0
+    total: int = 0
+    diverged: int = 0
+    errors: int = 0
+    skipped: int = 0
+
+
+def _warm_up() -> None:
+    """Load the compiled loop in a worker before the first point (numba cache)."""
+    from fjm_cli.simulate import simulate
+
+    simulate({"simulation": {"dt": 1e-3, "duration": 0.01, "steady_state_from": 0.0}})
+
+
+def run_sweep(
+    base_path: str | Path,
+    specs: list[str],
+    out: Path,
+    overrides: list[str] | None = None,
+    jobs: int | None = None,
+    random: int | None = None,
+    seed: int = 0,
+    save_traces: bool = False,
+    executor: str = "local",
+    scheduler: str | None = None,
+    on_progress: Callable[[Progress], None] | None = None,
+) -> tuple[SweepFolder, Progress]:
+    """Run (or continue) a sweep into ``out``."""
+    from fjm_cli.config import apply_overrides
+
+    source = str(base_path)
+    raw = apply_overrides(read_raw(base_path), overrides or [], source)
+    base = validate(raw, source).to_dict()
+    spec = parse_spec(specs, base, random, seed)
+    points = expand(spec)
+    sf = SweepFolder(Path(out), spec, base, source)
+    done = sf.prepare()
+    todo = [(i, v) for i, v in enumerate(points) if i not in done]
+    prog = Progress(total=len(points), skipped=len(done), done=len(done))
+    prog.diverged = sum(r["status"] == "diverged" for r in done.values())
+    prog.errors = sum(r["status"] == "error" for r in done.values())
+    trace_dir = str(sf.folder / "traces") if save_traces else None
+    if trace_dir:
+        Path(trace_dir).mkdir(exist_ok=True)
+
+    def record(i: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
+        sf.append(i, values, row)
+        prog.done += 1
+        prog.diverged += row["status"] == "diverged"
+        prog.errors += row["status"] == "error"
+        if on_progress:
+            on_progress(prog)
+
+    if on_progress:
+        on_progress(prog)
+    args = (base, spec)
+    if executor == "dask":
+        _run_dask(todo, args, source, trace_dir, scheduler, record)
+    elif (jobs or os.cpu_count() or 1) == 1 or len(todo) <= 1:
+        for i, v in todo:
+            record(i, v, run_point(base, spec, i, v, source, trace_dir))
+    else:
+        _run_pool(todo, args, source, trace_dir, jobs or os.cpu_count() or 1, record)
+    sf.finalize()
+    return sf, prog
+
+
+def _run_pool(todo, args, source, trace_dir, jobs, record) -> None:
+    base, spec = args
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_warm_up) as pool:
+        pending: dict[Future, tuple[int, tuple]] = {}
+        queue: Iterator[tuple[int, tuple]] = iter(todo)
+        try:
+            # keep a bounded window in flight so an interrupt loses little work
+            for i, v in itertools.islice(queue, 2 * jobs):
+                pending[pool.submit(run_point, base, spec, i, v, source, trace_dir)] = (i, v)
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    i, v = pending.pop(fut)
+                    record(i, v, fut.result())
+                    for j, w in itertools.islice(queue, 1):
+                        pending[pool.submit(run_point, base, spec, j, w, source, trace_dir)] = (
+                            j,
+                            w,
+                        )
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _run_dask(todo, args, source, trace_dir, scheduler, record) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SweepError(
+            "--executor dask needs dask.distributed: pip install 'fjm-cli[dask]'"
+        ) from None
+    if not scheduler:
+        raise SweepError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
+    base, spec = args
+    with Client(scheduler, timeout="30s") as client:
+        futures = {}
+        for i, v in todo:
+            fut = client.submit(run_point, base, spec, i, v, source, trace_dir, pure=False)
+            futures[fut] = (i, v)
+        for fut in as_completed(futures):
+            i, v = futures[fut]
+            record(i, v, fut.result())
+
+
+def read_results(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The manifest and the rows of a sweep folder, numbers parsed."""
+    manifest = load_yaml((folder / SPEC).read_text())
+    rows = []
+    with open(folder / RESULTS, newline="") as fh:
+        for row in csv.DictReader(fh):
+            parsed: dict[str, Any] = {}
+            for k, v in row.items():
+                if k in ("status", "error"):
+                    parsed[k] = v or None
+                elif v == "":
+                    parsed[k] = None
+                else:
+                    try:
+                        parsed[k] = float(v)
+                    except ValueError:
+                        parsed[k] = v
+            rows.append(parsed)
+    return manifest, rows
+
+
+def elapsed(t0: float) -> float:
+    return time.monotonic() - t0

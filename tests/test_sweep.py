@@ -1,0 +1,236 @@
+"""Sweeps: spec parsing, expansion, isolated failures, resume after a kill, seeds, Dask."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import PAPER_CNN, short
+from typer.testing import CliRunner
+
+from fjm_cli.cli.main import app
+from fjm_cli.sweep import SweepError, expand, parse_spec, run_sweep
+
+runner = CliRunner()
+BASE = short(PAPER_CNN, 0.5, dt=1e-3)
+
+
+def base_file(tmp: Path, data: dict | None = None) -> Path:
+    p = tmp / "base.yaml"
+    p.write_text(yaml.safe_dump(data or BASE))
+    return p
+
+
+def rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "results.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_list_range_and_linspace_specs():
+    spec = parse_spec(
+        ["controller.gains.k1=1,2.5", "controller.adaptation.leakage=0.0:0.5:3"], BASE
+    )
+    assert spec.params[0].values == (1, 2.5)
+    assert spec.params[1].values == (0.0, 0.25, 0.5)
+    assert expand(spec) == [(1, 0.0), (1, 0.25), (1, 0.5), (2.5, 0.0), (2.5, 0.25), (2.5, 0.5)]
+
+
+def test_wildcard_and_plus_set_several_fields():
+    spec = parse_spec(["controller.gains.*=1.0,2.0"], BASE)
+    assert [p[-1] for p in spec.params[0].paths] == ["k1", "k2", "k3", "k4"]
+    spec = parse_spec(["controller.gains.k1+controller.gains.k2=1.0"], BASE)
+    assert len(spec.params[0].paths) == 2
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        "controller.gains.k1",  # no values
+        "controller.gains.k1=",  # empty
+        "controller.gains.k1=1:2",  # START:STOP without NUM
+        "controller.gains.k1=1:2:x",
+        "controller.gains.k1=a..b",
+        "controller.gains.k1=2..1",
+        "controller.gains.k1=1,1",
+        "plant.*.x=1",
+    ],
+)
+def test_bad_specs_are_errors(bad):
+    with pytest.raises(SweepError):
+        parse_spec([bad], BASE)
+
+
+def test_range_needs_random_and_random_is_seeded():
+    with pytest.raises(SweepError):
+        parse_spec(["controller.gains.k1=0.5..3"], BASE)
+    a = expand(parse_spec(["controller.gains.k1=0.5..3"], BASE, 5, 7))
+    b = expand(parse_spec(["controller.gains.k1=0.5..3"], BASE, 5, 7))
+    c = expand(parse_spec(["controller.gains.k1=0.5..3"], BASE, 5, 8))
+    assert a == b and a != c and len(a) == 5
+    assert all(0.5 <= v[0] <= 3 for v in a)
+
+
+def test_cli_bad_spec_exits_2(tmp_path):
+    r = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(base_file(tmp_path)),
+            "--param",
+            "controller.gains.k1=1:2",
+            "--out",
+            str(tmp_path / "s"),
+        ],
+    )
+    assert r.exit_code == 2 and "START:STOP:NUM" in r.output
+    r = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(base_file(tmp_path)),
+            "--param",
+            "controller.gainz.k1=1",
+            "--out",
+            str(tmp_path / "s2"),
+            "-j",
+            "1",
+        ],
+    )
+    assert r.exit_code == 2 and "controller.gainz" in r.output
+
+
+def test_diverged_and_failing_points_are_rows(tmp_path):
+    folder = tmp_path / "s"
+    # dt = 0.05 diverges; a negative stiffness is invalid -> status error
+    run_sweep(
+        base_file(tmp_path),
+        ["simulation.dt=0.001,0.05", "plant.stiffness=7.47,-1.0"],
+        folder,
+        jobs=1,
+    )
+    got = {(r["simulation.dt"], r["plant.stiffness"]): r for r in rows(folder)}
+    assert got[("0.001", "7.47")]["status"] == "ok"
+    assert got[("0.05", "7.47")]["status"] == "diverged" and got[("0.05", "7.47")]["itae"] == ""
+    err = got[("0.001", "-1.0")]
+    assert err["status"] == "error" and "plant.stiffness" in err["error"]
+    assert len(got) == 4
+
+
+def test_a_different_spec_is_refused_on_an_existing_folder(tmp_path):
+    folder = tmp_path / "s"
+    run_sweep(base_file(tmp_path), ["controller.gains.k1=1.0,2.0"], folder, jobs=1)
+    with pytest.raises(SweepError, match="different sweep spec"):
+        run_sweep(base_file(tmp_path), ["controller.gains.k1=1.0,3.0"], folder, jobs=1)
+    other = dict(BASE, name="other")
+    with pytest.raises(SweepError, match="different base experiment"):
+        run_sweep(base_file(tmp_path, other), ["controller.gains.k1=1.0,2.0"], folder, jobs=1)
+
+
+def test_resume_after_a_kill_computes_every_point_once(tmp_path):
+    base = base_file(tmp_path, short(PAPER_CNN, 8.0, dt=1e-4))  # ~0.2 s a point
+    spec = ["controller.gains.*=0.8:2.0:4", "controller.adaptation.leakage=0.05,0.1,0.2"]
+    args = [
+        sys.executable,
+        "-m",
+        "fjm_cli.cli.main",
+        "sweep",
+        str(base),
+        "-j",
+        "1",
+        "-q",
+        "--no-plots",
+    ] + [a for s in spec for a in ("--param", s)]
+    folder, log = tmp_path / "killed", tmp_path / "computed.log"
+    env = {**os.environ, "FJM_SWEEP_LOG": str(log)}
+    proc = subprocess.Popen([*args, "--out", str(folder)], env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if (folder / "results.csv").exists() and len(rows(folder)) >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {r["point"] for r in rows(folder)}
+    assert 4 <= len(before) < 12, "the kill should land part-way"
+    log.write_text("")
+    subprocess.run([*args, "--out", str(folder)], env=env, check=True)
+    recomputed = log.read_text().split()
+    assert not set(recomputed) & before, "finished points were computed again"
+    assert sorted(map(int, recomputed)) == sorted(set(range(12)) - set(map(int, before)))
+    # the rows equal those of an uninterrupted run
+    clean = tmp_path / "clean"
+    subprocess.run([*args, "--out", str(clean)], check=True)
+    assert rows(folder) == rows(clean)
+
+
+def test_parallel_pool_gives_the_same_rows(tmp_path):
+    spec = ["controller.gains.k1=1.0,1.5,2.0"]
+    run_sweep(base_file(tmp_path), spec, tmp_path / "a", jobs=1)
+    run_sweep(base_file(tmp_path), spec, tmp_path / "b", jobs=2)
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+
+
+def test_dask_local_cluster_gives_the_same_rows(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = ["controller.gains.k1=1.0,2.0", "controller.approximator.kind=chebyshev,rbf"]
+    run_sweep(base_file(tmp_path), spec, tmp_path / "local", jobs=1)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        run_sweep(
+            base_file(tmp_path),
+            spec,
+            tmp_path / "dask",
+            executor="dask",
+            scheduler=cluster.scheduler_address,
+        )
+    assert rows(tmp_path / "local") == rows(tmp_path / "dask")
+
+
+def test_cli_sweep_summary_and_plots(tmp_path):
+    out = tmp_path / "s"
+    r = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(base_file(tmp_path)),
+            "-j",
+            "1",
+            "--out",
+            str(out),
+            "--param",
+            "controller.approximator.kind=chebyshev,rbf",
+            "--param",
+            "controller.gains.*=1.0,2.0",
+            "--param",
+            "controller.adaptation.leakage=0.05,0.1",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert (out / "stability_map_itae.png").exists() and (out / "summary.md").exists()
+    assert "bounded fraction" in r.output
+    r = runner.invoke(app, ["plot", str(out), "--metric", "max_ss_error", "--format", "pdf"])
+    assert r.exit_code == 0, r.output
+    assert (out / "stability_map_max_ss_error.pdf").exists()
+    one = tmp_path / "one"
+    r = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(base_file(tmp_path)),
+            "-j",
+            "1",
+            "--out",
+            str(one),
+            "--param",
+            "controller.gains.k1=1.0,2.0",
+        ],
+    )
+    assert r.exit_code == 0 and (one / "sweep_itae.png").exists()
