@@ -136,29 +136,3 @@ def phi_jacobian(net: Network, x: np.ndarray) -> np.ndarray:
         np.asarray(x, dtype=np.float64), net.kind, net.order, net.centers, net.width, out
     )
     return out
-
-
-@jit
-def network_outputs(
-    z: np.ndarray,
-    nb: int,
-    kind: int,
-    order: int,
-    centers: np.ndarray,
-    width: float,
-    phi: np.ndarray,
-) -> tuple[float, float, float]:
-    """phi = phi(x) and the three outputs W_i^T phi, eq. (31), with the weights read from the
-    closed-loop state z = [x, W1, W2, W3, ...]. One call on the hot path: every compiled call that
-    passes arrays pays reference counting per array, which outweighed the arithmetic (measured).
-    """
-    if kind == CHEBYSHEV:
-        chebyshev_basis(z, order, phi)
-    else:
-        rbf_basis(z, centers, width, phi)
-    y1, y2, y3 = 0.0, 0.0, 0.0
-    for i in range(nb):
-        y1 += z[4 + i] * phi[i]
-        y2 += z[4 + nb + i] * phi[i]
-        y3 += z[4 + 2 * nb + i] * phi[i]
-    return y1, y2, y3

@@ -2,11 +2,15 @@
 
 Closed-loop state z = [x (4), W1_hat (nb), W2_hat (nb), W3_hat (nb), alpha_hat]: the plant state,
 the weights of the networks for E1, Delta2 and E2bar (eq. 30-31), and alpha_hat. All are advanced
-by the same RK4 step; nothing is mutated outside it.
+by the same RK4 step; nothing is mutated outside it. The plant may carry time-varying parameters,
+disturbance torques, sensor noise and actuator limits (``fjm_cli.uncertainty``) that the
+controller does not know.
 
-Hot-path functions take scalars, scalar-only named tuples and whole arrays with offsets: in numba,
-every array slice or array pulled out of a tuple costs a reference-count update, which at ~10 ns
-each dominated the right-hand side (measured). ``LoopSystem`` is the convenient Python face.
+Hot-path functions take scalars, scalar-only named tuples and whole arrays with offsets: in numba
+a compiled call that passes arrays on to further compiled calls pays reference counting per
+array, which outweighed the arithmetic (measured). The small laws (``backstepping``,
+``plant_rhs``, ``weight_rate``, ``alpha_rate``) are scalar functions; the loops over the weights
+live here. ``LoopSystem`` is the convenient Python face.
 """
 
 from __future__ import annotations
@@ -18,11 +22,20 @@ import numpy as np
 
 from fjm_cli import metrics as mt
 from fjm_cli._jit import jit
-from fjm_cli.approximators import N_INPUTS, Network, basis_jacobian, n_basis, network_outputs
-from fjm_cli.controller import Adaptation, Gains, alpha_rate, backstepping, weight_rates
+from fjm_cli.approximators import (
+    CHEBYSHEV,
+    N_INPUTS,
+    Network,
+    basis_jacobian,
+    chebyshev_basis,
+    n_basis,
+    rbf_basis,
+)
+from fjm_cli.controller import Adaptation, Gains, actuator, alpha_rate, backstepping, weight_rate
 from fjm_cli.integrator import N_STAGES, RK4_C, combine, stage_state
 from fjm_cli.plant import E1, E2, PlantParams, plant_rhs
 from fjm_cli.reference import Reference, reference_derivatives
+from fjm_cli.uncertainty import plant_at, torques_at
 
 OK = 0
 DIVERGED = 1
@@ -31,7 +44,7 @@ DIVERGED = 1
 class LoopModel(NamedTuple):
     """The scalar part of the closed loop (arrays travel separately, see module doc)."""
 
-    plant: PlantParams
+    plant: PlantParams  # nominal
     gains: Gains
     adapt: Adaptation
     net_kind: int
@@ -40,6 +53,8 @@ class LoopModel(NamedTuple):
     nb: int  # basis length per network
     ref_kind: int
     ref_offset: float
+    max_torque: float  # inf: no saturation
+    max_rate: float  # inf: no rate limit [N m/s]
 
 
 # Recorded signals: (name, unit), in the column order of the record buffer.
@@ -60,6 +75,7 @@ SIGNALS: tuple[tuple[str, str], ...] = (
     ("Delta1", "rad/s^2"),
     ("eps1", "rad/s^3"),
     ("tau", "N m"),
+    ("tau_cmd", "N m"),
     ("alpha_hat", "1/(kg m^2)"),
     ("E1_hat", "rad/s^2"),
     ("Delta2_hat", "rad/s^2"),
@@ -71,9 +87,25 @@ SIGNALS: tuple[tuple[str, str], ...] = (
     ("W1_norm", "1"),
     ("W2_norm", "1"),
     ("W3_norm", "1"),
+    ("q_l_meas", "rad"),
+    ("dq_l_meas", "rad/s"),
+    ("q_r_meas", "rad"),
+    ("dq_r_meas", "rad/s"),
+    ("d_link", "N m"),
+    ("d_motor", "N m"),
+    ("link_inertia", "kg m^2"),
+    ("motor_inertia", "kg m^2"),
+    ("mass", "kg"),
+    ("com_distance", "m"),
+    ("stiffness", "N m/rad"),
 )
 SIGNAL_INDEX = {name: i for i, (name, _) in enumerate(SIGNALS)}
 N_SIGNALS = len(SIGNALS)
+# the rhs returns these named intermediates, in this order
+OUTPUTS = (
+    "tau", "tau_cmd", "e1", "e1_ctl", "e2", "e3", "e4", "x2d", "x3d", "x4d", "Delta1", "eps1",
+    "q_ld", "E1_hat", "Delta2_hat", "E2bar_hat", "d_link", "d_motor",
+)  # fmt: skip
 
 
 def state_size(nb: int) -> int:
@@ -81,12 +113,109 @@ def state_size(nb: int) -> int:
 
 
 @jit
-def _dot_at(z: np.ndarray, offset: int, phi: np.ndarray) -> float:
-    """W^T phi with W = z[offset : offset + nb]."""
-    s = 0.0
-    for i in range(phi.shape[0]):
-        s += z[offset + i] * phi[i]
-    return s
+def closed_loop_rhs(
+    t: float,
+    t_step: float,
+    k: int,
+    z: np.ndarray,
+    m: LoopModel,
+    centers: np.ndarray,
+    ref_terms: np.ndarray,
+    param_terms: np.ndarray,
+    torque_terms: np.ndarray,
+    held: np.ndarray,
+    tau_hold: float,
+    phi: np.ndarray,
+    xm: np.ndarray,
+    dz: np.ndarray,
+) -> tuple:
+    """dz/dt at stage time t of step k (started at t_step) into dz; phi gets phi(x_meas).
+
+    ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns OUTPUTS."""
+    nb = m.nb
+    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
+    if held.shape[0] > 0:  # the controller sees the measured state
+        for i in range(4):
+            xm[i] = z[i] + held[k, i]
+        d_link, d_motor = held[k, 4], held[k, 5]
+    else:
+        for i in range(4):
+            xm[i] = z[i]
+        d_link, d_motor = 0.0, 0.0
+    if torque_terms.shape[0] > 0:  # (checked here: a call costs even when it returns at once)
+        dl, dm = torques_at(t, t_step, torque_terms)
+        d_link += dl
+        d_motor += dm
+    r = reference_derivatives(t, m.ref_kind, ref_terms, m.ref_offset)
+    # phi_1 = phi_2 = phi_3 = phi(x); the kind is branched here, not in approximators.basis:
+    # one more compiled layer passing arrays cost more than the basis itself (measured)
+    if m.net_kind == CHEBYSHEV:
+        chebyshev_basis(xm, m.order, phi)
+    else:
+        rbf_basis(xm, centers, m.width, phi)
+    E1_hat = Delta2_hat = E2bar_hat = 0.0  # (31)
+    for j in range(nb):
+        E1_hat += z[o1 + j] * phi[j]
+        Delta2_hat += z[o2 + j] * phi[j]
+        E2bar_hat += z[o3 + j] * phi[j]
+    alpha_hat = z[oa]
+    e1, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, tau_cmd = backstepping(
+        xm[0], xm[1], xm[2], xm[3], r, E1_hat, Delta2_hat, E2bar_hat, alpha_hat, m.gains
+    )
+    if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
+        tau = tau_hold
+    elif m.max_torque < np.inf:
+        tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
+    else:
+        tau = tau_cmd
+    p = plant_at(t, t_step, m.plant, param_terms) if param_terms.shape[0] > 0 else m.plant
+    dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, p, d_link, d_motor)
+    a = m.adapt
+    leak = a.leakage * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)  # n ||xi||, eq. (33)
+    for j in range(nb):
+        dz[o1 + j] = weight_rate(phi[j], e2, z[o1 + j], a.gamma1, leak)
+        dz[o2 + j] = weight_rate(phi[j], e3, z[o2 + j], a.gamma2, leak)
+        dz[o3 + j] = weight_rate(phi[j], e4, z[o3 + j], a.gamma3, leak)
+    dz[oa] = alpha_rate(e4, tau_cmd, alpha_hat, a)  # (39), with the controller's own tau
+    e1_true = z[0] - r[0]
+    return (
+        tau, tau_cmd, e1_true, e1, e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, r[0],
+        E1_hat, Delta2_hat, E2bar_hat, d_link, d_motor,
+    )  # fmt: skip
+
+
+@jit
+def lumped_unknowns(
+    z: np.ndarray,
+    dz: np.ndarray,
+    p: PlantParams,
+    m: LoopModel,
+    centers: np.ndarray,
+    xm: np.ndarray,
+    phi: np.ndarray,
+    dphi: np.ndarray,
+) -> tuple[float, float, float, float]:
+    """True values of what the networks learn, given dz = dz/dt at z and phi = phi(xm).
+
+    Returns (E1, Delta2, eps2, E2bar): Delta2 = dE1_hat/dt + (k1 + k2) E1 (eq. 18),
+    eps2 = -(k1 k2 + 2) E1 - dDelta2_hat/dt - k3 Delta2 (eq. 24), E2bar = E2 - eps2 (eq. 25).
+    Network outputs are differentiated exactly: d(W^T phi)/dt = dW^T phi + W^T (dphi/dx) dx/dt.
+    """
+    nb = m.nb
+    k1, k2, k3 = m.gains.k1, m.gains.k2, m.gains.k3
+    basis_jacobian(xm, m.net_kind, m.order, centers, m.width, dphi)
+    dE1_hat = 0.0
+    dD2_hat = 0.0
+    for i in range(nb):
+        dphi_i = 0.0
+        for j in range(N_INPUTS):
+            dphi_i += dphi[i, j] * dz[j]
+        dE1_hat += dz[4 + i] * phi[i] + z[4 + i] * dphi_i
+        dD2_hat += dz[4 + nb + i] * phi[i] + z[4 + nb + i] * dphi_i
+    E1_true = E1(z[0], z[2], p)
+    Delta2 = dE1_hat + (k1 + k2) * E1_true
+    eps2 = -(k1 * k2 + 2.0) * E1_true - dD2_hat - k3 * Delta2
+    return E1_true, Delta2, eps2, E2(z[0], z[2], p) - eps2
 
 
 @jit
@@ -98,101 +227,59 @@ def _norm_at(z: np.ndarray, offset: int, n: int) -> float:
 
 
 @jit
-def closed_loop_rhs(
-    t: float,
-    z: np.ndarray,
-    m: LoopModel,
-    centers: np.ndarray,
-    terms: np.ndarray,
-    phi: np.ndarray,
-    dz: np.ndarray,
-) -> tuple:
-    """dz/dt at (t, z) into dz; phi gets phi(x). Returns the named intermediates:
-    (tau, e1, e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, q_ld, E1_hat, Delta2_hat, E2bar_hat)."""
-    nb = m.nb
-    oa = 4 + 3 * nb  # alpha_hat
-    r = reference_derivatives(t, m.ref_kind, terms, m.ref_offset)
-    # phi_1 = phi_2 = phi_3 = phi(x): the three networks share the input x
-    E1_hat, Delta2_hat, E2bar_hat = network_outputs(
-        z, nb, m.net_kind, m.order, centers, m.width, phi
-    )
-    alpha_hat = z[oa]
-    e1, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, tau = backstepping(
-        z[0], z[1], z[2], z[3], r, E1_hat, Delta2_hat, E2bar_hat, alpha_hat, m.gains
-    )
-    dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, m.plant, 0.0, 0.0)
-    a = m.adapt
-    leak = a.leakage * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)  # n ||xi||, eq. (33)
-    weight_rates(phi, e2, e3, e4, z, a, leak, dz)
-    dz[oa] = alpha_rate(e4, tau, alpha_hat, a)  # (39)
-    return tau, e1, e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, r[0], E1_hat, Delta2_hat, E2bar_hat
-
-
-@jit
-def lumped_unknowns(
-    z: np.ndarray,
-    dz: np.ndarray,
-    m: LoopModel,
-    centers: np.ndarray,
-    phi: np.ndarray,
-    dphi: np.ndarray,
-) -> tuple[float, float, float, float]:
-    """True values of what the networks learn, given dz = dz/dt at z and phi = phi(x).
-
-    Returns (E1, Delta2, eps2, E2bar): Delta2 = dE1_hat/dt + (k1 + k2) E1 (eq. 18),
-    eps2 = -(k1 k2 + 2) E1 - dDelta2_hat/dt - k3 Delta2 (eq. 24), E2bar = E2 - eps2 (eq. 25).
-    Network outputs are differentiated exactly: d(W^T phi)/dt = dW^T phi + W^T (dphi/dx) dx/dt.
-    """
-    nb = m.nb
-    k1, k2, k3 = m.gains.k1, m.gains.k2, m.gains.k3
-    basis_jacobian(z, m.net_kind, m.order, centers, m.width, dphi)
-    dE1_hat = 0.0
-    dD2_hat = 0.0
-    for i in range(nb):
-        dphi_i = 0.0
-        for j in range(N_INPUTS):
-            dphi_i += dphi[i, j] * dz[j]
-        dE1_hat += dz[4 + i] * phi[i] + z[4 + i] * dphi_i
-        dD2_hat += dz[4 + nb + i] * phi[i] + z[4 + nb + i] * dphi_i
-    E1_true = E1(z[0], z[2], m.plant)
-    Delta2 = dE1_hat + (k1 + k2) * E1_true
-    eps2 = -(k1 * k2 + 2.0) * E1_true - dD2_hat - k3 * Delta2
-    return E1_true, Delta2, eps2, E2(z[0], z[2], m.plant) - eps2
-
-
-@jit
 def observe(
     k: int,
     t: float,
+    dt: float,
     z: np.ndarray,
     m: LoopModel,
     centers: np.ndarray,
-    terms: np.ndarray,
+    ref_terms: np.ndarray,
+    param_terms: np.ndarray,
+    torque_terms: np.ndarray,
+    held: np.ndarray,
+    act: np.ndarray,
     phi: np.ndarray,
     dphi: np.ndarray,
+    xm: np.ndarray,
     K: np.ndarray,
     record_every: int,
     ss_from: float,
     rec: np.ndarray,
     acc: np.ndarray,
-) -> None:
-    """Stage 1 of the step at t_k: K[0] = f(t_k, z_k); feed the metrics; record every N-th."""
+) -> float:
+    """Stage 1 of step k: K[0] = f(t_k, z_k); the actuator state; metrics; every N-th record.
+
+    Returns the torque held over the step (NaN when there is no rate limit)."""
     dz = K[0]
-    out = closed_loop_rhs(t, z, m, centers, terms, phi, dz)
-    tau, e1 = out[0], out[1]
-    mt.accumulate(acc, t, e1, tau, ss_from)
-    if k % record_every != 0:
-        return
-    nb = m.nb
-    i = k // record_every
-    E1_true, Delta2, eps2, E2bar = lumped_unknowns(z, dz, m, centers, phi, dphi)
-    head = (t, z[0], z[1], z[2], z[3], out[10], e1, out[2], out[3], out[4])
-    mid = (out[5], out[6], out[7], out[8], out[9], tau, z[4 + 3 * nb])
-    nets = (out[11], out[12], out[13], E1_true, Delta2, E2bar, eps2)
-    norms = (_norm_at(z, 4, nb), _norm_at(z, 4 + nb, nb), _norm_at(z, 4 + 2 * nb, nb))
-    vals = (*head, *mid, *nets, *norms)
-    for j in range(len(vals)):
-        rec[i, j] = vals[j]
+    tau_hold = np.nan
+    if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
+        out = closed_loop_rhs(
+            t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, np.nan, phi, xm,
+            dz,
+        )  # fmt: skip
+        tau_hold = actuator(out[1], act[0], m.max_rate * dt, m.max_torque)
+        act[0] = tau_hold
+    out = closed_loop_rhs(
+        t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, tau_hold, phi, xm, dz
+    )
+    mt.accumulate(acc, t, out[2], out[0], ss_from)
+    if k % record_every == 0:
+        i = k // record_every
+        p = plant_at(t, t, m.plant, param_terms)
+        E1_true, Delta2, eps2, E2bar = lumped_unknowns(z, dz, p, m, centers, xm, phi, dphi)
+        nb = m.nb
+        vals = (
+            t, z[0], z[1], z[2], z[3], out[12], out[2], out[4], out[5], out[6],
+            out[7], out[8], out[9], out[10], out[11], out[0], out[1], z[4 + 3 * nb],
+            out[13], out[14], out[15], E1_true, Delta2, E2bar, eps2,
+            _norm_at(z, 4, nb), _norm_at(z, 4 + nb, nb), _norm_at(z, 4 + 2 * nb, nb),
+            xm[0], xm[1], xm[2], xm[3], out[16], out[17],
+            p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.stiffness,
+        )  # fmt: skip
+        for j in range(len(vals)):
+            rec[i, j] = vals[j]
+    return tau_hold
 
 
 @jit
@@ -203,9 +290,14 @@ def run_steps(
     dt: float,
     m: LoopModel,
     centers: np.ndarray,
-    terms: np.ndarray,
+    ref_terms: np.ndarray,
+    param_terms: np.ndarray,
+    torque_terms: np.ndarray,
+    held: np.ndarray,
+    act: np.ndarray,
     phi: np.ndarray,
     dphi: np.ndarray,
+    xm: np.ndarray,
     K: np.ndarray,
     zs: np.ndarray,
     record_every: int,
@@ -222,10 +314,16 @@ def run_steps(
     nz = z.shape[0]
     for k in range(k_start, k_stop):
         t = k * dt
-        observe(k, t, z, m, centers, terms, phi, dphi, K, record_every, ss_from, rec, acc)
+        tau_hold = observe(
+            k, t, dt, z, m, centers, ref_terms, param_terms, torque_terms, held, act, phi, dphi,
+            xm, K, record_every, ss_from, rec, acc,
+        )  # fmt: skip
         for s in range(1, N_STAGES):
             stage_state(z, dt, K, s, zs)
-            closed_loop_rhs(t + RK4_C[s] * dt, zs, m, centers, terms, phi, K[s])
+            closed_loop_rhs(
+                t + RK4_C[s] * dt, t, k, zs, m, centers, ref_terms, param_terms, torque_terms,
+                held, tau_hold, phi, xm, K[s],
+            )  # fmt: skip
         combine(z, dt, K, z)
         for i in range(nz):
             if not (abs(z[i]) <= bound):  # also catches NaN
@@ -241,28 +339,32 @@ class LoopSystem:
     net: Network
     ref: Reference
     z0: np.ndarray
+    param_terms: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    torque_terms: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    held: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     phi: np.ndarray = field(init=False)
     dphi: np.ndarray = field(init=False)
     K: np.ndarray = field(init=False)
     zs: np.ndarray = field(init=False)
+    xm: np.ndarray = field(init=False)
+    act: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         nb = n_basis(self.net)
         nz = state_size(nb)
         self.phi, self.dphi = np.zeros(nb), np.zeros((nb, N_INPUTS))
         self.K, self.zs = np.zeros((N_STAGES, nz)), np.zeros(nz)
+        self.xm, self.act = np.zeros(N_INPUTS), np.zeros(1)
+
+    def _arrays(self) -> tuple:
+        return self.net.centers, self.ref.terms, self.param_terms, self.torque_terms, self.held
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
-        """dz/dt as a new array (for solve_ivp and tests)."""
+        """dz/dt as a new array (for solve_ivp and tests; nominal step index 0)."""
         dz = np.empty_like(self.z0)
+        z = np.ascontiguousarray(z, dtype=np.float64)
         closed_loop_rhs(
-            float(t),
-            np.ascontiguousarray(z, dtype=np.float64),
-            self.model,
-            self.net.centers,
-            self.ref.terms,
-            self.phi,
-            dz,
+            float(t), float(t), 0, z, self.model, *self._arrays(), np.nan, self.phi, self.xm, dz
         )
         return dz
 
@@ -271,50 +373,18 @@ class LoopSystem:
         dz = np.empty_like(self.z0)
         z = np.ascontiguousarray(z, dtype=np.float64)
         out = closed_loop_rhs(
-            float(t), z, self.model, self.net.centers, self.ref.terms, self.phi, dz
+            float(t), float(t), 0, z, self.model, *self._arrays(), np.nan, self.phi, self.xm, dz
         )
-        names = ("tau", "e1", "e2", "e3", "e4", "x2d", "x3d", "x4d", "Delta1", "eps1", "q_ld")
-        d = dict(zip(names, out, strict=False))
-        E1_true, Delta2, eps2, E2bar = lumped_unknowns(
-            z, dz, self.model, self.net.centers, self.phi, self.dphi
-        )
-        d |= {"E1_hat": out[11], "Delta2_hat": out[12], "E2bar_hat": out[13]}
-        d |= {"E1_true": E1_true, "Delta2_true": Delta2, "eps2_true": eps2, "E2bar_true": E2bar}
-        return d
+        return dict(zip(OUTPUTS, out, strict=True))
 
-    def observe(self, k, t, z, every, ss_from, rec, acc) -> None:
+    def observe(self, k, t, dt, z, every, ss_from, rec, acc) -> None:
         observe(
-            k,
-            t,
-            z,
-            self.model,
-            self.net.centers,
-            self.ref.terms,
-            self.phi,
-            self.dphi,
-            self.K,
-            every,
-            ss_from,
-            rec,
-            acc,
-        )
+            k, t, dt, z, self.model, *self._arrays(), self.act, self.phi, self.dphi, self.xm,
+            self.K, every, ss_from, rec, acc,
+        )  # fmt: skip
 
     def run(self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc) -> tuple[int, int]:
         return run_steps(
-            z,
-            k_start,
-            k_stop,
-            dt,
-            self.model,
-            self.net.centers,
-            self.ref.terms,
-            self.phi,
-            self.dphi,
-            self.K,
-            self.zs,
-            every,
-            ss_from,
-            bound,
-            rec,
-            acc,
-        )
+            z, k_start, k_stop, dt, self.model, *self._arrays(), self.act, self.phi, self.dphi,
+            self.xm, self.K, self.zs, every, ss_from, bound, rec, acc,
+        )  # fmt: skip

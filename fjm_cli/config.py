@@ -10,6 +10,7 @@ import difflib
 import hashlib
 import json
 import re
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -203,6 +204,117 @@ class SimulationConfig(_Model):
         return round(self.duration / self.dt)
 
 
+# ------------------------------------------------------------------------------- uncertainty
+class Drift(_Model):
+    """Relative sinusoidal drift: p(t) = p0 (1 + amplitude sin(frequency t + phase) + ...)."""
+
+    amplitude: Finite = Field(description="relative amplitude, e.g. 0.3 for +-30%")
+    frequency: Positive = Field(1.0, description="[rad/s]")
+    phase: Finite = Field(0.0, description="[rad]")
+
+
+class ParamStep(_Model):
+    """Relative step at a time: p0 change is added from that step boundary on."""
+
+    time: NonNegative = Field(description="[s]")
+    change: Finite = Field(description="relative change, e.g. 0.5 for +50%")
+
+
+class Ramp(_Model):
+    """Relative change growing linearly from start to stop, then held."""
+
+    start: NonNegative = Field(description="[s]")
+    stop: NonNegative = Field(description="[s]")
+    change: Finite = Field(description="relative change reached at stop")
+
+    @model_validator(mode="after")
+    def _order(self) -> Ramp:
+        if not self.stop > self.start:
+            raise ValueError(f"stop ({self.stop}) must exceed start ({self.start})")
+        return self
+
+
+class ParameterVariation(_Model):
+    """Time variation of one plant parameter; drift, steps and ramps add up."""
+
+    drift: Drift | None = None
+    steps: list[ParamStep] = Field(default_factory=list)
+    ramps: list[Ramp] = Field(default_factory=list)
+
+    def worst_low(self) -> float:
+        """Lower bound of 1 + sum of the relative terms over all time."""
+        low = 1.0 - (abs(self.drift.amplitude) if self.drift else 0.0)
+        low += sum(min(0.0, s.change) for s in self.steps)
+        low += sum(min(0.0, r.change) for r in self.ramps)
+        return low
+
+
+class ParameterUncertainty(_Model):
+    """Which plant parameters vary in time (relative to the plant section's values)."""
+
+    link_inertia: ParameterVariation | None = None
+    motor_inertia: ParameterVariation | None = None
+    mass: ParameterVariation | None = None
+    com_distance: ParameterVariation | None = None
+    stiffness: ParameterVariation | None = None
+
+
+class SineTorque(_Model):
+    amplitude: Finite = Field(description="[N m]")
+    frequency: Positive = Field(description="[rad/s]")
+    phase: Finite = Field(0.0, description="[rad]")
+
+
+class StepTorque(_Model):
+    time: NonNegative = Field(description="[s]")
+    value: Finite = Field(description="[N m], added from that step boundary on")
+
+
+class RandomTorque(_Model):
+    """Band-limited Gaussian torque: white noise through a first-order low-pass, sampled once
+    per RK4 step and held over it; stationary standard deviation ``std``."""
+
+    std: NonNegative = Field(description="[N m]")
+    bandwidth: Positive = Field(10.0, description="low-pass corner [rad/s]")
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class Disturbance(_Model):
+    """External torque on one equation of (1): sines, steps and random add up."""
+
+    sines: list[SineTorque] = Field(default_factory=list)
+    steps: list[StepTorque] = Field(default_factory=list)
+    random: RandomTorque | None = None
+
+
+class Disturbances(_Model):
+    link: Disturbance | None = None
+    motor: Disturbance | None = None
+
+
+class Noise(_Model):
+    """Gaussian noise on the states the controller sees, sampled once per step."""
+
+    std: Annotated[list[NonNegative], Field(min_length=4, max_length=4)] = Field(
+        description="per state [rad, rad/s, rad, rad/s]"
+    )
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class Actuator(_Model):
+    max_torque: Positive | None = Field(None, description="saturation |tau| <= this [N m]")
+    max_rate: Positive | None = Field(None, description="rate limit |dtau/dt| <= this [N m/s]")
+
+
+class Uncertainty(_Model):
+    """What the controller does not know: it acts on the plant alone. Absent means nominal."""
+
+    parameters: ParameterUncertainty = Field(default_factory=ParameterUncertainty)
+    disturbances: Disturbances = Field(default_factory=Disturbances)
+    noise: Noise | None = None
+    actuator: Actuator | None = None
+
+
 MetricName = Literal[
     "itae", "iae", "ise", "rmse", "max_abs_error", "max_ss_error", "control_energy", "max_abs_tau"
 ]
@@ -219,10 +331,45 @@ class Experiment(_Model):
     reference: Reference = Field(default_factory=SineReference)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    uncertainty: Uncertainty = Field(default_factory=Uncertainty)
     reported: dict[MetricName, Finite] = Field(
         default_factory=dict,
         description="published values of metrics for this experiment, shown beside ours",
     )
+
+    @model_validator(mode="after")
+    def _uncertainty_within_run(self) -> Experiment:
+        T = self.simulation.duration
+        pu = self.uncertainty.parameters
+        for pname in ParameterUncertainty.model_fields:
+            var = getattr(pu, pname)
+            if var is None:
+                continue
+            where = f"uncertainty.parameters.{pname}"
+            for i, st in enumerate(var.steps):
+                if st.time > T:
+                    raise ValueError(
+                        f"{where}.steps[{i}].time ({st.time}) is after the run ({T} s)"
+                    )
+            for i, r in enumerate(var.ramps):
+                if r.start > T:
+                    raise ValueError(
+                        f"{where}.ramps[{i}].start ({r.start}) is after the run ({T} s)"
+                    )
+            if var.worst_low() <= 0.0:
+                raise ValueError(
+                    f"{where}: the variations can make {pname} non-positive "
+                    f"(1 + worst-case relative change = {var.worst_low():.3g})"
+                )
+        for ch in ("link", "motor"):
+            d = getattr(self.uncertainty.disturbances, ch)
+            for i, st in enumerate(d.steps if d else []):
+                if st.time > T:
+                    raise ValueError(
+                        f"uncertainty.disturbances.{ch}.steps[{i}].time ({st.time}) is after "
+                        f"the run ({T} s)"
+                    )
+        return self
 
     @field_validator("name")
     @classmethod
@@ -273,7 +420,7 @@ def format_validation_error(err: ValidationError, source: str) -> str:
             if e["type"] in {"missing", "extra_forbidden"} or isinstance(got, dict)
             else f" (got {got!r})"
         )
-        lines.append(f"  {where}: {msg}{shown}")
+        lines.append(f"  {msg}{shown}" if where == "(top level)" else f"  {where}: {msg}{shown}")
     return "\n".join(lines)
 
 
@@ -335,12 +482,19 @@ def _model_at(path: list[str], data: dict[str, Any]) -> type[BaseModel] | None:
             model = variants.get(kind, next(iter(variants.values())))
             continue
         field = model.model_fields.get(key)
-        ann = getattr(field, "annotation", None)
-        if isinstance(ann, type) and issubclass(ann, BaseModel):
-            model = ann
-        else:
+        sub = _submodel(getattr(field, "annotation", None))
+        if sub is None:
             return None
+        model = sub
     return model
+
+
+def _submodel(ann: Any) -> type[BaseModel] | None:
+    """The model of a field annotated ``Model`` or ``Model | None``."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    models = [a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
+    return models[0] if len(models) == 1 and type(None) in typing.get_args(ann) else None
 
 
 def valid_keys(prefix: list[str], data: dict[str, Any]) -> list[str]:

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-
 from fjm_cli._jit import jit
 
 
@@ -70,26 +68,17 @@ def backstepping(
 
 
 @jit
-def weight_rates(
-    phi: np.ndarray,
-    e2: float,
-    e3: float,
-    e4: float,
-    z: np.ndarray,
-    a: Adaptation,
-    leak: float,
-    dz: np.ndarray,
-) -> None:
-    """dW_i/dt = Gamma_i (phi(x) e_{i+1} - n ||xi|| W_i), eq. (33) per network; leak = n ||xi||.
+def weight_rate(phi_j: float, e_next: float, W_j: float, gamma: float, leak: float) -> float:
+    """dW_i/dt = Gamma_i (phi_i(x) e_{i+1} - n ||xi|| W_i), eq. (33) per network, one entry;
+    ``leak`` = n ||xi|| with xi = [e1, e2, e3, e4]."""
+    return gamma * (phi_j * e_next - leak * W_j)
 
-    W1, W2, W3 are read from z = [x, W1, W2, W3, alpha_hat] and their rates written into dz at
-    the same places (whole arrays, no slicing on the hot path).
-    """
-    nb = phi.shape[0]
-    for j in range(nb):
-        dz[4 + j] = a.gamma1 * (phi[j] * e2 - leak * z[4 + j])
-        dz[4 + nb + j] = a.gamma2 * (phi[j] * e3 - leak * z[4 + nb + j])
-        dz[4 + 2 * nb + j] = a.gamma3 * (phi[j] * e4 - leak * z[4 + 2 * nb + j])
+
+@jit
+def actuator(tau_cmd: float, tau_prev: float, max_step: float, max_torque: float) -> float:
+    """Rate limit (|change| <= max_step per step), then saturation |tau| <= max_torque."""
+    tau = tau_prev + min(max_step, max(-max_step, tau_cmd - tau_prev))
+    return min(max_torque, max(-max_torque, tau))
 
 
 @jit

@@ -13,6 +13,7 @@ import numpy as np
 from fjm_cli import approximators as ap
 from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
+from fjm_cli import uncertainty as unc
 from fjm_cli.closed_loop import DIVERGED, N_SIGNALS, SIGNALS, LoopModel, LoopSystem, state_size
 from fjm_cli.config import Experiment, RBFConfig, SineReference, load_experiment, validate
 from fjm_cli.controller import Adaptation, Gains
@@ -63,11 +64,25 @@ def build(exp: Experiment) -> LoopSystem:
     g1, g2, g3 = ad.gamma
     adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
     nb = ap.n_basis(net)
-    model = LoopModel(plant, gains, adapt, net.kind, net.order, net.width, nb, ref.kind, ref.offset)
+    act = exp.uncertainty.actuator
+    max_torque = act.max_torque if act and act.max_torque else np.inf
+    max_rate = act.max_rate if act and act.max_rate else np.inf
+    model = LoopModel(
+        plant, gains, adapt, net.kind, net.order, net.width, nb, ref.kind, ref.offset,
+        max_torque, max_rate,
+    )  # fmt: skip
     z0 = np.zeros(state_size(nb))
     z0[:4] = p.initial_state
     z0[-1] = ad.alpha_init
-    return LoopSystem(model, net, ref, z0)
+    return LoopSystem(
+        model,
+        net,
+        ref,
+        z0,
+        unc.param_terms(exp.uncertainty.parameters),
+        unc.torque_terms(exp),
+        unc.held_signals(exp),
+    )
 
 
 def simulate(
@@ -98,12 +113,12 @@ def simulate(
             progress(k, n_steps)
     if status == DIVERGED:
         n_rec = (k - 1) // every + 1  # rows observed before the state blew up
-        t_end = k * s.dt
+        t_end = round(k * s.dt, 12)
         metrics: dict[str, Any] = dict.fromkeys(mt.METRIC_KEYS)
         state = "diverged"
         diverged_at: float | None = t_end
     else:
-        loop.observe(n_steps, n_steps * s.dt, z, every, s.steady_state_from, rec, acc)
+        loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, rec, acc)
         n_rec = n_steps // every + 1
         t_end = n_steps * s.dt
         metrics = mt.finalize(acc)

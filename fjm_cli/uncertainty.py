@@ -1,0 +1,139 @@
+"""Time-varying plant parameters, disturbance torques, measurement noise and actuator limits.
+
+The controller knows none of this: it acts on the plant alone. Everything is encoded as arrays
+for the compiled loop:
+
+- ``param_terms`` (n, 5): [parameter, kind, a, b, c] with kind DRIFT (a sin(b t + c)),
+  STEP (b from t >= a) or RAMP (c * clip((t - a) / (b - a), 0, 1)), relative to the nominal
+  value; the terms of one parameter add: p(t) = p0 (1 + sum).
+- ``torque_terms`` (n, 5): [channel (0 link, 1 motor), kind, a, b, c] with kind SINE
+  (a sin(b t + c)) or STEP (b from t >= a), in N m.
+- ``held`` (N + 1, 6) or (0, 6): per step k, values held constant over the step: the noise on
+  the four measured states and the random torques on link and motor.
+
+Steps are evaluated at the step's start time, so an event lands on a step boundary (the first
+t_k >= its time) instead of inside an RK4 stage. Random signals are drawn once per step from
+numpy generators seeded in the experiment, so they do not depend on --jobs or the executor.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fjm_cli._jit import jit
+from fjm_cli.config import Experiment, ParameterUncertainty
+from fjm_cli.plant import PlantParams
+
+DRIFT, STEP, RAMP, SINE = 0, 1, 2, 3
+# parameter indices of param_terms, in PlantParams order where they vary
+PARAMS = ("link_inertia", "motor_inertia", "mass", "com_distance", "stiffness")
+_PLANT_INDEX = {name: i for i, name in enumerate(PlantParams._fields)}
+
+
+@jit
+def plant_at(t: float, t_step: float, p0: PlantParams, terms: np.ndarray) -> PlantParams:
+    """The true plant parameters at stage time t (steps use the step's start t_step)."""
+    if terms.shape[0] == 0:
+        return p0
+    rel = [1.0, 1.0, 1.0, 1.0, 1.0]
+    for i in range(terms.shape[0]):
+        which, kind, a, b, c = (
+            int(terms[i, 0]),
+            int(terms[i, 1]),
+            terms[i, 2],
+            terms[i, 3],
+            terms[i, 4],
+        )
+        if kind == DRIFT:
+            rel[which] += a * np.sin(b * t + c)
+        elif kind == STEP:
+            if t_step >= a:
+                rel[which] += b
+        else:  # RAMP
+            rel[which] += c * min(1.0, max(0.0, (t - a) / (b - a)))
+    return PlantParams(
+        p0.link_inertia * rel[0],
+        p0.motor_inertia * rel[1],
+        p0.mass * rel[2],
+        p0.com_distance * rel[3],
+        p0.gravity,
+        p0.stiffness * rel[4],
+    )
+
+
+@jit
+def torques_at(t: float, t_step: float, terms: np.ndarray) -> tuple[float, float]:
+    """Deterministic disturbance torques (d_link, d_motor) [N m] at t."""
+    d = [0.0, 0.0]
+    for i in range(terms.shape[0]):
+        ch, kind, a, b, c = (
+            int(terms[i, 0]),
+            int(terms[i, 1]),
+            terms[i, 2],
+            terms[i, 3],
+            terms[i, 4],
+        )
+        if kind == SINE:
+            d[ch] += a * np.sin(b * t + c)
+        elif t_step >= a:  # STEP
+            d[ch] += b
+    return d[0], d[1]
+
+
+def param_terms(pu: ParameterUncertainty) -> np.ndarray:
+    rows: list[list[float]] = []
+    for which, name in enumerate(PARAMS):
+        var = getattr(pu, name)
+        if var is None:
+            continue
+        if var.drift is not None:
+            rows.append([which, DRIFT, var.drift.amplitude, var.drift.frequency, var.drift.phase])
+        rows += [[which, STEP, s.time, s.change, 0.0] for s in var.steps]
+        rows += [[which, RAMP, r.start, r.stop, r.change] for r in var.ramps]
+    return np.array(rows, dtype=np.float64).reshape(-1, 5)
+
+
+def torque_terms(exp: Experiment) -> np.ndarray:
+    rows: list[list[float]] = []
+    for ch, name in enumerate(("link", "motor")):
+        d = getattr(exp.uncertainty.disturbances, name)
+        if d is None:
+            continue
+        rows += [[ch, SINE, s.amplitude, s.frequency, s.phase] for s in d.sines]
+        rows += [[ch, STEP, s.time, s.value, 0.0] for s in d.steps]
+    return np.array(rows, dtype=np.float64).reshape(-1, 5)
+
+
+def band_limited(n: int, std: float, bandwidth: float, dt: float, seed: int) -> np.ndarray:
+    """Stationary first-order Gauss-Markov sequence: x_{k+1} = a x_k + sqrt(1 - a^2) std w_k,
+    a = exp(-bandwidth dt): white noise through a low-pass with corner ``bandwidth`` [rad/s]."""
+    rng = np.random.default_rng(seed)
+    a = math.exp(-bandwidth * dt)
+    w = rng.standard_normal(n) * std * math.sqrt(1.0 - a * a)
+    x = np.empty(n)
+    x[0] = std * rng.standard_normal()
+    for k in range(1, n):  # a short linear recursion; scipy.signal.lfilter would also do
+        x[k] = a * x[k - 1] + w[k]
+    return x
+
+
+def held_signals(exp: Experiment) -> np.ndarray:
+    """The per-step held values (N + 1, 6), or an empty (0, 6) array when there are none."""
+    unc = exp.uncertainty
+    n = exp.simulation.n_steps + 1
+    dt = exp.simulation.dt
+    randoms = [getattr(unc.disturbances, ch) for ch in ("link", "motor")]
+    has_random = any(d is not None and d.random is not None for d in randoms)
+    if unc.noise is None and not has_random:
+        return np.zeros((0, 6))
+    held = np.zeros((n, 6))
+    if unc.noise is not None:
+        rng = np.random.default_rng(unc.noise.seed)
+        held[:, :4] = rng.standard_normal((n, 4)) * np.asarray(unc.noise.std)
+    for ch, d in enumerate(randoms):
+        if d is not None and d.random is not None:
+            r = d.random
+            held[:, 4 + ch] = band_limited(n, r.std, r.bandwidth, dt, r.seed)
+    return held
