@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test lint format paper gate bench sweep-gains sweep-order clean
+.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -56,3 +56,14 @@ sweep-gains: $(STAMP)  ## k1..k4 together 0.5-3.0 x leakage 0.01-0.5, CNN and RB
 sweep-order: $(STAMP)  ## Chebyshev order 1-6 x leakage
 	$(FJM) sweep configs/paper/cnn.yaml --out results/sweeps/order \
 		--param controller.approximator.order=1,2,3,4,5,6 --param $(LEAKAGES)
+
+SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
+
+scenarios: $(STAMP)  ## CNN, RBF and Liu's RBF under each scenario of configs/scenarios/
+	$(BIN)/python -m fjm_cli.scenarios --out results/scenarios \
+		configs/paper/cnn.yaml configs/paper/rbf.yaml configs/paper/rbf-liu.yaml -- $(SCENARIOS)
+
+robustness: $(STAMP)  ## robustness curves: stiffness drift amplitude 0-0.6, both networks
+	$(FJM) sweep configs/paper/cnn.yaml --overlay configs/scenarios/stiffness-drift.yaml \
+		--out results/sweeps/robustness-stiffness --param controller.approximator.kind=chebyshev,rbf \
+		--param uncertainty.parameters.stiffness.drift.amplitude=0.0:0.6:13

@@ -276,7 +276,7 @@ class RandomTorque(_Model):
 
     std: NonNegative = Field(description="[N m]")
     bandwidth: Positive = Field(10.0, description="low-pass corner [rad/s]")
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the random sequence")
 
 
 class Disturbance(_Model):
@@ -298,7 +298,7 @@ class Noise(_Model):
     std: Annotated[list[NonNegative], Field(min_length=4, max_length=4)] = Field(
         description="per state [rad, rad/s, rad, rad/s]"
     )
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the noise")
 
 
 class Actuator(_Model):
@@ -454,11 +454,34 @@ def read_raw(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_experiment(path: str | Path, overrides: list[str] | None = None) -> Experiment:
-    """Read, apply ``--set`` overrides, validate."""
+def deep_merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
+    """``overlay`` on top of ``base``: mappings merge key by key, anything else replaces."""
+    out = dict(base)
+    for k, v in overlay.items():
+        out[k] = (
+            deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        )
+    return out
+
+
+def read_with_overlays(path: str | Path, overlays: list[str | Path] | None = None) -> dict:
+    """The experiment file with each ``--overlay`` file merged on top, in order."""
     data = read_raw(path)
+    for ov in overlays or []:
+        data = deep_merge(data, read_raw(ov))
+    return data
+
+
+def load_experiment(
+    path: str | Path,
+    overrides: list[str] | None = None,
+    overlays: list[str | Path] | None = None,
+) -> Experiment:
+    """Read, merge ``--overlay`` files, apply ``--set`` overrides, validate."""
+    data = read_with_overlays(path, overlays)
     data = apply_overrides(data, overrides or [], source=str(path))
-    return validate(data, str(path))
+    source = " + ".join([str(path), *map(str, overlays or [])])
+    return validate(data, source)
 
 
 # ------------------------------------------------------------------------------- --set paths

@@ -25,6 +25,16 @@ SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("controller.approximator (kind: rbf)", c.RBFConfig),
     ("controller.adaptation", c.AdaptationConfig),
     ("simulation", c.SimulationConfig),
+    ("uncertainty.parameters.<parameter>", c.ParameterVariation),
+    ("uncertainty.parameters.<parameter>.drift", c.Drift),
+    ("uncertainty.parameters.<parameter>.steps[]", c.ParamStep),
+    ("uncertainty.parameters.<parameter>.ramps[]", c.Ramp),
+    ("uncertainty.disturbances.<link|motor>", c.Disturbance),
+    ("uncertainty.disturbances.<link|motor>.sines[]", c.SineTorque),
+    ("uncertainty.disturbances.<link|motor>.steps[]", c.StepTorque),
+    ("uncertainty.disturbances.<link|motor>.random", c.RandomTorque),
+    ("uncertainty.noise", c.Noise),
+    ("uncertainty.actuator", c.Actuator),
 ]
 
 
@@ -54,12 +64,15 @@ def reference_markdown() -> str:
     lines: list[str] = []
     for prefix, model in SECTIONS:
         for name, field in model.model_fields.items():
-            if _is_section(field.annotation) and name != "terms":
+            if _is_section(field.annotation) and name not in {"terms", "steps", "ramps", "sines"}:
                 continue
+            if name in {"steps", "ramps", "sines"}:
+                continue  # listed as their own sections
             path = f"{prefix.split(' ')[0]}.{name}" if prefix else name
             where = f" ({prefix.split('(')[1]}" if "(" in prefix else ""
             desc = (field.description or model.__doc__ or "").strip().splitlines()[0]
-            lines.append(f"| `{path}`{where} | {_default(field)} | {desc} |")
+            cells = [f"`{path}`{where}", _default(field), desc]
+            lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     head = "| field | default | meaning [units] |\n|---|---|---|"
     return head + "\n" + "\n".join(lines) + "\n"
 

@@ -28,7 +28,6 @@ from fjm_cli.config import (
     ExperimentError,
     dump_yaml,
     load_yaml,
-    read_raw,
     set_path,
     valid_keys,
     validate,
@@ -346,12 +345,13 @@ def run_sweep(
     executor: str = "local",
     scheduler: str | None = None,
     on_progress: Callable[[Progress], None] | None = None,
+    overlays: list[str | Path] | None = None,
 ) -> tuple[SweepFolder, Progress]:
     """Run (or continue) a sweep into ``out``."""
-    from fjm_cli.config import apply_overrides
+    from fjm_cli.config import apply_overrides, read_with_overlays
 
-    source = str(base_path)
-    raw = apply_overrides(read_raw(base_path), overrides or [], source)
+    source = " + ".join([str(base_path), *map(str, overlays or [])])
+    raw = apply_overrides(read_with_overlays(base_path, overlays), overrides or [], source)
     base = validate(raw, source).to_dict()
     spec = parse_spec(specs, base, random, seed)
     points = expand(spec)

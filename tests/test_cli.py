@@ -233,3 +233,26 @@ def test_help_teaches():
     for cmd in ("run", "compare", "plot"):
         assert cmd in r.output
     assert "Exit codes" in r.output
+
+
+def test_overlay_merges_a_scenario(tmp_path, cnn):
+    ov = tmp_path / "sat.yaml"
+    ov.write_text("uncertainty: {actuator: {max_torque: 0.05}}\n")
+    out = tmp_path / "o"
+    r = invoke("run", cnn, "--overlay", ov, "--out", out, "-q")
+    assert r.exit_code == 0, r.output
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["uncertainty"]["actuator"]["max_torque"] == 0.05
+    assert cfg["controller"]["approximator"]["kind"] == "chebyshev"
+    assert json.loads((out / "metrics.json").read_text())["max_abs_tau"] <= 0.05
+
+
+def test_every_scenario_file_is_a_valid_overlay():
+    from fjm_cli.config import load_experiment
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    scenarios = sorted((root / "scenarios").glob("*.yaml"))
+    assert len(scenarios) >= 6
+    for sc in scenarios:
+        for base in ("cnn", "rbf", "rbf-liu"):
+            load_experiment(root / "paper" / f"{base}.yaml", overlays=[sc])

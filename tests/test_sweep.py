@@ -170,11 +170,34 @@ def test_resume_after_a_kill_computes_every_point_once(tmp_path):
     assert rows(folder) == rows(clean)
 
 
-def test_parallel_pool_gives_the_same_rows(tmp_path):
+def test_parallel_pool_gives_the_same_rows_with_random_signals(tmp_path):
+    noisy = dict(
+        BASE,
+        uncertainty={
+            "noise": {"std": [1e-4] * 4, "seed": 5},
+            "disturbances": {"motor": {"random": {"std": 0.01}}},
+        },
+    )
     spec = ["controller.gains.k1=1.0,1.5,2.0"]
-    run_sweep(base_file(tmp_path), spec, tmp_path / "a", jobs=1)
-    run_sweep(base_file(tmp_path), spec, tmp_path / "b", jobs=2)
+    run_sweep(base_file(tmp_path, noisy), spec, tmp_path / "a", jobs=1)
+    run_sweep(base_file(tmp_path, noisy), spec, tmp_path / "b", jobs=2)
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
+
+
+def test_sweeping_an_uncertainty_amplitude(tmp_path):
+    overlay = tmp_path / "drift.yaml"
+    overlay.write_text("uncertainty: {parameters: {stiffness: {drift: {amplitude: 0.1}}}}\n")
+    out = tmp_path / "rob"
+    run_sweep(
+        base_file(tmp_path),
+        ["uncertainty.parameters.stiffness.drift.amplitude=0.0,0.2"],
+        out,
+        jobs=1,
+        overlays=[overlay],
+    )
+    got = rows(out)
+    assert [r["uncertainty.parameters.stiffness.drift.amplitude"] for r in got] == ["0.0", "0.2"]
+    assert got[0]["itae"] != got[1]["itae"]
 
 
 def test_dask_local_cluster_gives_the_same_rows(tmp_path):

@@ -33,6 +33,15 @@ SetOption = Annotated[
         "--set controller.gains.k1=2.0 or --set controller.approximator.kind=rbf. Repeatable.",
     ),
 ]
+OverlayOption = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--overlay",
+        metavar="FILE",
+        help="Merge a YAML fragment over the experiment before --set, e.g. a scenario from "
+        "configs/scenarios/ (its uncertainty: section). Repeatable.",
+    ),
+]
 OutOption = Annotated[
     Path | None, typer.Option("--out", "-o", help="Output folder.", file_okay=False)
 ]

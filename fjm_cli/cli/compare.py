@@ -15,6 +15,7 @@ from fjm_cli.cli.common import (
     FormatOption,
     LazyProgress,
     OutOption,
+    OverlayOption,
     QuietOption,
     SetOption,
     check_format,
@@ -30,6 +31,7 @@ def compare(
         list[Path], typer.Argument(help="Two or more experiment files.", metavar="A.yaml B.yaml")
     ],
     set_: SetOption = None,
+    overlay: OverlayOption = None,
     out: OutOption = None,
     gate: Annotated[
         str | None,
@@ -69,7 +71,7 @@ def compare(
             f"--gate: unknown metric(s) {', '.join(bad)}; choose from {', '.join(METRIC_KEYS)}"
         )
     with invalid_input_exits():
-        exps = [(str(p), load_experiment(p, set_ or [])) for p in experiments]
+        exps = [(str(p), load_experiment(p, set_ or [], overlay)) for p in experiments]
         check_comparable(exps, same_terms=not allow_mismatch)
         if out is None:
             key = hashlib.sha256("".join(e.digest() for _, e in exps).encode()).hexdigest()[:8]

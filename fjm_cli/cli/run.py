@@ -13,6 +13,7 @@ from fjm_cli.cli.common import (
     ForceOption,
     LazyProgress,
     OutOption,
+    OverlayOption,
     QuietOption,
     SetOption,
     invalid_input_exits,
@@ -27,6 +28,7 @@ def run(
         Path, typer.Argument(help="Experiment file (YAML).", metavar="EXPERIMENT")
     ],
     set_: SetOption = None,
+    overlay: OverlayOption = None,
     out: OutOption = None,
     force: ForceOption = False,
     quiet: QuietOption = False,
@@ -43,7 +45,7 @@ def run(
     from fjm_cli.runs import default_run_dir, run_to_dir
 
     with invalid_input_exits():
-        exp = load_experiment(experiment, set_ or [])
+        exp = load_experiment(experiment, set_ or [], overlay)
         folder = out or default_run_dir(exp)
         with LazyProgress(f"run {exp.name}") as bar:
             result = run_to_dir(exp, folder, force, step_progress(bar))

@@ -11,6 +11,7 @@ from fjm_cli.cli.common import (
     EXIT_OK,
     LazyProgress,
     OutOption,
+    OverlayOption,
     QuietOption,
     SetOption,
     invalid_input_exits,
@@ -32,6 +33,7 @@ def sweep(
         ),
     ],
     set_: SetOption = None,
+    overlay: OverlayOption = None,
     out: OutOption = None,
     jobs: Annotated[
         int | None, typer.Option("--jobs", "-j", help="Worker processes (default: all cores).")
@@ -72,7 +74,7 @@ def sweep(
     if executor not in {"local", "dask"}:
         raise typer.BadParameter("expected local or dask", param_hint="--executor")
     with invalid_input_exits():
-        exp = load_experiment(experiment, set_ or [])
+        exp = load_experiment(experiment, set_ or [], overlay)
         if out is None:
             key = json.dumps([exp.digest(), param, random, seed])
             out = (

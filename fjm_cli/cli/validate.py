@@ -7,12 +7,13 @@ from typing import Annotated
 
 import typer
 
-from fjm_cli.cli.common import SetOption, invalid_input_exits, out_console
+from fjm_cli.cli.common import OverlayOption, SetOption, invalid_input_exits, out_console
 
 
 def validate(
     experiment: Annotated[Path, typer.Argument(help="Experiment file (YAML).")],
     set_: SetOption = None,
+    overlay: OverlayOption = None,
 ) -> None:
     """Validate an experiment (with any --set overrides) and print the resolved YAML.
 
@@ -21,6 +22,6 @@ def validate(
     from fjm_cli.config import dump_yaml, load_experiment
 
     with invalid_input_exits():
-        exp = load_experiment(experiment, set_ or [])
+        exp = load_experiment(experiment, set_ or [], overlay)
     out_console.print(dump_yaml(exp.to_dict()), highlight=False, markup=False, end="")
     out_console.print(f"# valid; digest {exp.digest()}", highlight=False, markup=False)
