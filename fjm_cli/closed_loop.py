@@ -32,7 +32,7 @@ from fjm_cli.approximators import (
     rbf_basis,
 )
 from fjm_cli.controller import Adaptation, Gains, actuator, alpha_rate, backstepping, weight_rate
-from fjm_cli.integrator import N_STAGES, RK4_C, combine, stage_state
+from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.plant import E1, E2, PlantParams, plant_rhs
 from fjm_cli.reference import Reference, reference_derivatives
 from fjm_cli.uncertainty import plant_at, torques_at
@@ -227,6 +227,37 @@ def _norm_at(z: np.ndarray, offset: int, n: int) -> float:
 
 
 @jit
+def record_row(
+    i: int,
+    t: float,
+    z: np.ndarray,
+    dz: np.ndarray,
+    out: tuple,
+    m: LoopModel,
+    centers: np.ndarray,
+    param_terms: np.ndarray,
+    phi: np.ndarray,
+    dphi: np.ndarray,
+    xm: np.ndarray,
+    rec: np.ndarray,
+) -> None:
+    """Row i of the record buffer (SIGNALS order) from stage 1 of a step at time t."""
+    p = plant_at(t, t, m.plant, param_terms)
+    E1_true, Delta2, eps2, E2bar = lumped_unknowns(z, dz, p, m, centers, xm, phi, dphi)
+    nb = m.nb
+    vals = (
+        t, z[0], z[1], z[2], z[3], out[12], out[2], out[4], out[5], out[6],
+        out[7], out[8], out[9], out[10], out[11], out[0], out[1], z[4 + 3 * nb],
+        out[13], out[14], out[15], E1_true, Delta2, E2bar, eps2,
+        _norm_at(z, 4, nb), _norm_at(z, 4 + nb, nb), _norm_at(z, 4 + 2 * nb, nb),
+        xm[0], xm[1], xm[2], xm[3], out[16], out[17],
+        p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.stiffness,
+    )  # fmt: skip
+    for j in range(len(vals)):
+        rec[i, j] = vals[j]
+
+
+@jit
 def observe(
     k: int,
     t: float,
@@ -248,37 +279,22 @@ def observe(
     rec: np.ndarray,
     acc: np.ndarray,
 ) -> float:
-    """Stage 1 of step k: K[0] = f(t_k, z_k); the actuator state; metrics; every N-th record.
-
-    Returns the torque held over the step (NaN when there is no rate limit)."""
-    dz = K[0]
+    """Stage 1 of step k as ``run_steps`` does it: K[0] = f(t_k, z_k), the actuator state, the
+    metrics and every N-th record. Returns the torque held over the step (NaN: none)."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
         out = closed_loop_rhs(
             t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, np.nan, phi, xm,
-            dz,
+            K[0],
         )  # fmt: skip
         tau_hold = actuator(out[1], act[0], m.max_rate * dt, m.max_torque)
         act[0] = tau_hold
     out = closed_loop_rhs(
-        t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, tau_hold, phi, xm, dz
+        t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, tau_hold, phi, xm, K[0]
     )
     mt.accumulate(acc, t, out[2], out[0], ss_from)
     if k % record_every == 0:
-        i = k // record_every
-        p = plant_at(t, t, m.plant, param_terms)
-        E1_true, Delta2, eps2, E2bar = lumped_unknowns(z, dz, p, m, centers, xm, phi, dphi)
-        nb = m.nb
-        vals = (
-            t, z[0], z[1], z[2], z[3], out[12], out[2], out[4], out[5], out[6],
-            out[7], out[8], out[9], out[10], out[11], out[0], out[1], z[4 + 3 * nb],
-            out[13], out[14], out[15], E1_true, Delta2, E2bar, eps2,
-            _norm_at(z, 4, nb), _norm_at(z, 4 + nb, nb), _norm_at(z, 4 + 2 * nb, nb),
-            xm[0], xm[1], xm[2], xm[3], out[16], out[17],
-            p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.stiffness,
-        )  # fmt: skip
-        for j in range(len(vals)):
-            rec[i, j] = vals[j]
+        record_row(k // record_every, t, z, K[0], out, m, centers, param_terms, phi, dphi, xm, rec)
     return tau_hold
 
 
@@ -311,6 +327,9 @@ def run_steps(
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
     """
+    # The RK4 stage arguments and the update are written out here with the tableau of
+    # fjm_cli.integrator (whose stage_state/combine are the same loops): calling them costs
+    # reference counting on three arrays per call, a third of the loop's time (measured).
     nz = z.shape[0]
     for k in range(k_start, k_stop):
         t = k * dt
@@ -319,15 +338,22 @@ def run_steps(
             xm, K, record_every, ss_from, rec, acc,
         )  # fmt: skip
         for s in range(1, N_STAGES):
-            stage_state(z, dt, K, s, zs)
+            for i in range(nz):
+                acc_i = 0.0
+                for j in range(s):
+                    acc_i += RK4_A[s, j] * K[j, i]
+                zs[i] = z[i] + dt * acc_i
             closed_loop_rhs(
                 t + RK4_C[s] * dt, t, k, zs, m, centers, ref_terms, param_terms, torque_terms,
                 held, tau_hold, phi, xm, K[s],
             )  # fmt: skip
-        combine(z, dt, K, z)
+        diverged = False
         for i in range(nz):
-            if not (abs(z[i]) <= bound):  # also catches NaN
-                return DIVERGED, k + 1
+            z[i] += dt * (RK4_B[0] * K[0, i] + RK4_B[1] * K[1, i] + RK4_B[2] * K[2, i]
+                          + RK4_B[3] * K[3, i])  # fmt: skip
+            diverged |= not (abs(z[i]) <= bound)  # also catches NaN
+        if diverged:
+            return DIVERGED, k + 1
     return OK, k_stop
 
 
