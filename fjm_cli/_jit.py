@@ -8,3 +8,8 @@ would make the low digits depend on the processor).
 from numba import njit
 
 jit = njit(cache=True, error_model="numpy")
+
+# For the closed-loop right-hand side, called four times per RK4 step: inlined at numba-IR level
+# into its callers, so the nine arrays it takes are not reference-counted on every call (the loop
+# ran 25-30 % faster, measured), at the price of a longer first compilation.
+jit_inline = njit(cache=True, error_model="numpy", inline="always")

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fjm_cli import metrics as mt
-from fjm_cli._jit import jit
+from fjm_cli._jit import jit, jit_inline
 from fjm_cli.approximators import (
     CHEBYSHEV,
     N_INPUTS,
@@ -112,7 +112,7 @@ def state_size(nb: int) -> int:
     return N_INPUTS + 3 * nb + 1
 
 
-@jit
+@jit_inline
 def closed_loop_rhs(
     t: float,
     t_step: float,
@@ -279,7 +279,7 @@ def observe(
     rec: np.ndarray,
     acc: np.ndarray,
 ) -> float:
-    """Stage 1 of step k as ``run_steps`` does it: K[0] = f(t_k, z_k), the actuator state, the
+    """Stage 1 of step k: K[0] = f(t_k, z_k), the actuator state (rate limit), the
     metrics and every N-th record. Returns the torque held over the step (NaN: none)."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
