@@ -12,7 +12,6 @@ import io
 import itertools
 import json
 import os
-import time
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -453,7 +452,3 @@ def read_results(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
                         parsed[k] = v
             rows.append(parsed)
     return manifest, rows
-
-
-def elapsed(t0: float) -> float:
-    return time.monotonic() - t0

@@ -257,3 +257,36 @@ def test_cli_sweep_summary_and_plots(tmp_path):
         ],
     )
     assert r.exit_code == 0 and (one / "sweep_itae.png").exists()
+
+
+def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
+    base = base_file(tmp_path, short(PAPER_CNN, 8.0, dt=1e-4))
+    args = [
+        sys.executable,
+        "-m",
+        "fjm_cli.cli.main",
+        "sweep",
+        str(base),
+        "-j",
+        "1",
+        "-q",
+        "--no-plots",
+        "--param",
+        "controller.gains.k1=1.0:2.0:8",
+        "--out",
+        str(tmp_path / "s"),
+    ]
+    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if (tmp_path / "s" / "results.csv").exists() and len(rows(tmp_path / "s")) >= 2:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command again" in err
+    done = len(rows(tmp_path / "s"))
+    assert 2 <= done < 8
+    subprocess.run(args, check=True)
+    assert [int(r["point"]) for r in rows(tmp_path / "s")] == list(range(8))

@@ -59,13 +59,18 @@ def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
     return typer.Exit(code)
 
 
+EXIT_INTERRUPTED = 130
+
+
 @contextmanager
-def invalid_input_exits() -> Iterator[None]:
-    """Turn the core's input errors into a clear message and exit code 2."""
+def invalid_input_exits(on_interrupt: str = "") -> Iterator[None]:
+    """Turn the core's input errors into a clear message and exit code 2; Ctrl-C into 130."""
     try:
         yield
     except (ExperimentError, OutputDirError, ValueError) as err:
         raise fail(str(err)) from None
+    except KeyboardInterrupt:
+        raise fail(f"interrupted{'; ' + on_interrupt if on_interrupt else ''}", 130) from None
 
 
 def check_format(fmt: str) -> str:

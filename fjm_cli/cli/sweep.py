@@ -73,7 +73,8 @@ def sweep(
 
     if executor not in {"local", "dask"}:
         raise typer.BadParameter("expected local or dask", param_hint="--executor")
-    with invalid_input_exits():
+    resume = "finished points are kept: run the same command again to continue"
+    with invalid_input_exits(on_interrupt=resume):
         exp = load_experiment(experiment, set_ or [], overlay)
         if out is None:
             key = json.dumps([exp.digest(), param, random, seed])
