@@ -290,3 +290,16 @@ def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
     assert 2 <= done < 8
     subprocess.run(args, check=True)
     assert [int(r["point"]) for r in rows(tmp_path / "s")] == list(range(8))
+
+
+def test_save_traces_writes_one_trace_per_point(tmp_path):
+    from fjm_cli.trace import read_trace
+
+    out = tmp_path / "s"
+    run_sweep(base_file(tmp_path), ["controller.gains.k1=1.0,2.0"], out, jobs=1, save_traces=True)
+    traces = sorted((out / "traces").glob("point-*.h5"))
+    assert [t.name for t in traces] == ["point-00000.h5", "point-00001.h5"]
+    r = read_trace(traces[1])
+    assert r.experiment["controller"]["gains"]["k1"] == 2.0
+    assert r.metrics["itae"] == pytest.approx(float(rows(out)[1]["itae"]), rel=1e-15)
+    assert r.time.size > 2  # a full trace, not just the end points
