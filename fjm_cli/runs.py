@@ -135,6 +135,8 @@ def to_markdown(header: list[str], body: list[list]) -> str:
         for i, h in enumerate(header):
             if h.endswith("rel. diff") and raw[i] is not None:
                 line[i] = f"{raw[i]:+.1%}"
+            elif h.endswith("(reported)") and raw[i] is not None:
+                line[i] = str(raw[i])  # as published
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(line) + " |" for line in cells]
     return "\n".join(out) + "\n"
