@@ -47,7 +47,7 @@ def _states(results: list[SimResult], out: Path, fmt: str, which: str) -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for ax, sig in zip(axes, names, strict=True):
         for i, r in enumerate(results):
-            ax.plot(r.time, r[sig], color=colour(i), lw=1.2, label=label(r))
+            ax.plot(r.time, r[sig], color=colour(i), zorder=3 - 0.1 * i, lw=1.2, label=label(r))
         if sig == "q_l":
             ax.plot(results[0].time, results[0]["q_ld"], label="$q_{ld}$", **REF_STYLE)
         title, unit = titles[sig]
@@ -64,7 +64,9 @@ def tracking(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(results[0].time, results[0]["q_ld"], label="$q_{ld}$ (desired)", **REF_STYLE)
     for i, r in enumerate(results):
-        ax.plot(r.time, r["q_l"], color=colour(i), lw=1.2, label=f"$q_l$ {label(r)}")
+        ax.plot(
+            r.time, r["q_l"], color=colour(i), zorder=3 - 0.1 * i, lw=1.2, label=f"$q_l$ {label(r)}"
+        )
     ax.set_xlabel("time [s]")
     ax.set_ylabel("link position [rad]")
     ax.grid(alpha=0.3)
@@ -76,8 +78,15 @@ def tracking(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
 def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5))
     for i, r in enumerate(results):
-        axes[0].plot(r.time, r["e1"], color=colour(i), lw=1.0, label=label(r))
-        axes[1].semilogy(r.time, abs(r["e1"]) + 1e-12, color=colour(i), lw=0.8, label=label(r))
+        axes[0].plot(r.time, r["e1"], color=colour(i), zorder=3 - 0.1 * i, lw=1.0, label=label(r))
+        axes[1].semilogy(
+            r.time,
+            abs(r["e1"]) + 1e-12,
+            color=colour(i),
+            zorder=3 - 0.1 * i,
+            lw=0.8,
+            label=label(r),
+        )
     ss = results[0].experiment.get("simulation", {}).get("steady_state_from")
     for ax in axes:
         if ss is not None:
@@ -94,7 +103,7 @@ def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Pat
 def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for i, r in enumerate(results):
-        ax.plot(r.time, r["tau"], color=colour(i), lw=1.0, label=label(r))
+        ax.plot(r.time, r["tau"], color=colour(i), zorder=3 - 0.1 * i, lw=1.0, label=label(r))
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"control torque $\tau$ [N m]")
     ax.grid(alpha=0.3)
@@ -127,7 +136,9 @@ def networks(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
 def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for i, r in enumerate(results):
-        axes[0].plot(r.time, r["alpha_hat"], color=colour(i), lw=1.2, label=label(r))
+        axes[0].plot(
+            r.time, r["alpha_hat"], color=colour(i), zorder=3 - 0.1 * i, lw=1.2, label=label(r)
+        )
         for j, ls in zip((1, 2, 3), ("-", "--", ":"), strict=True):
             axes[1].plot(
                 r.time,
