@@ -1,9 +1,10 @@
 """Classical fixed-step Runge-Kutta 4. Knows no physics.
 
 The tableau is held as named constants and checked on import. ``rk4_step`` is the pure generic
-step for any ``f(t, y)``; the compiled closed loop uses the same stage helpers
-(``stage_state``, ``combine``) with its own right-hand side, since numba cannot cache a compiled
-function that takes another compiled function as an argument.
+step for any ``f(t, y)``, built from ``stage_state`` and ``combine``. The compiled closed loop
+(``closed_loop.run_steps``) applies the same tableau with the same two loops written inline:
+numba cannot cache a compiled function that takes another compiled function as an argument, and
+calling the helpers from the loop cost reference counting on their arrays (measured).
 """
 
 from __future__ import annotations
