@@ -99,7 +99,6 @@ SIGNALS: tuple[tuple[str, str], ...] = (
     ("com_distance", "m"),
     ("stiffness", "N m/rad"),
 )
-SIGNAL_INDEX = {name: i for i, (name, _) in enumerate(SIGNALS)}
 N_SIGNALS = len(SIGNALS)
 # the rhs returns these named intermediates, in this order
 OUTPUTS = (
@@ -393,15 +392,6 @@ class LoopSystem:
             float(t), float(t), 0, z, self.model, *self._arrays(), np.nan, self.phi, self.xm, dz
         )
         return dz
-
-    def outputs(self, t: float, z: np.ndarray) -> dict[str, float]:
-        """Named intermediates of the control law at (t, z)."""
-        dz = np.empty_like(self.z0)
-        z = np.ascontiguousarray(z, dtype=np.float64)
-        out = closed_loop_rhs(
-            float(t), float(t), 0, z, self.model, *self._arrays(), np.nan, self.phi, self.xm, dz
-        )
-        return dict(zip(OUTPUTS, out, strict=True))
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc) -> None:
         observe(

@@ -33,6 +33,16 @@ def rows(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def wait_for_rows(folder: Path, n: int, timeout: float = 120.0) -> None:
+    """Poll a running sweep until its results.csv holds at least n rows."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if (folder / "results.csv").exists() and len(rows(folder)) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{folder}: fewer than {n} rows after {timeout} s")
+
+
 def test_list_range_and_linspace_specs():
     spec = parse_spec(
         ["controller.gains.k1=1,2.5", "controller.adaptation.leakage=0.0:0.5:3"], BASE
@@ -150,11 +160,7 @@ def test_resume_after_a_kill_computes_every_point_once(tmp_path):
     folder, log = tmp_path / "killed", tmp_path / "computed.log"
     env = {**os.environ, "FJM_SWEEP_LOG": str(log)}
     proc = subprocess.Popen([*args, "--out", str(folder)], env=env)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if (folder / "results.csv").exists() and len(rows(folder)) >= 4:
-            break
-        time.sleep(0.05)
+    wait_for_rows(folder, 4)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = {r["point"] for r in rows(folder)}
@@ -277,11 +283,7 @@ def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
         str(tmp_path / "s"),
     ]
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if (tmp_path / "s" / "results.csv").exists() and len(rows(tmp_path / "s")) >= 2:
-            break
-        time.sleep(0.05)
+    wait_for_rows(tmp_path / "s", 2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
