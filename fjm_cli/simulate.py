@@ -120,7 +120,7 @@ def simulate(
     else:
         loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, rec, acc)
         n_rec = n_steps // every + 1
-        t_end = n_steps * s.dt
+        t_end = round(n_steps * s.dt, 12)
         metrics = mt.finalize(acc)
         state = "ok"
         diverged_at = None
