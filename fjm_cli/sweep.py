@@ -16,6 +16,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -374,20 +375,20 @@ def run_sweep(
 
     if on_progress:
         on_progress(prog)
-    args = (base, spec)
+    # one point as a picklable call of (index, values), the same for every executor
+    task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
     if executor == "dask":
-        _run_dask(todo, args, source, trace_dir, scheduler, record)
+        _run_dask(todo, task, scheduler, record)
     elif (jobs or os.cpu_count() or 1) == 1 or len(todo) <= 1:
         for i, v in todo:
-            record(i, v, run_point(base, spec, i, v, source, trace_dir))
+            record(i, v, task(i, v))
     else:
-        _run_pool(todo, args, source, trace_dir, jobs or os.cpu_count() or 1, record)
+        _run_pool(todo, task, jobs or os.cpu_count() or 1, record)
     sf.finalize()
     return sf, prog
 
 
-def _run_pool(todo, args, source, trace_dir, jobs, record) -> None:
-    base, spec = args
+def _run_pool(todo, task, jobs, record) -> None:
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_warm_up) as pool:
         pending: dict[Future, tuple[int, tuple]] = {}
@@ -395,17 +396,14 @@ def _run_pool(todo, args, source, trace_dir, jobs, record) -> None:
         try:
             # keep a bounded window in flight so an interrupt loses little work
             for i, v in itertools.islice(queue, 2 * jobs):
-                pending[pool.submit(run_point, base, spec, i, v, source, trace_dir)] = (i, v)
+                pending[pool.submit(task, i, v)] = (i, v)
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     i, v = pending.pop(fut)
                     record(i, v, fut.result())
                     for j, w in itertools.islice(queue, 1):
-                        pending[pool.submit(run_point, base, spec, j, w, source, trace_dir)] = (
-                            j,
-                            w,
-                        )
+                        pending[pool.submit(task, j, w)] = (j, w)
         except BaseException:
             for fut in pending:
                 fut.cancel()
@@ -413,7 +411,7 @@ def _run_pool(todo, args, source, trace_dir, jobs, record) -> None:
             raise
 
 
-def _run_dask(todo, args, source, trace_dir, scheduler, record) -> None:
+def _run_dask(todo, task, scheduler, record) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -422,11 +420,10 @@ def _run_dask(todo, args, source, trace_dir, scheduler, record) -> None:
         ) from None
     if not scheduler:
         raise SweepError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-    base, spec = args
     with Client(scheduler, timeout="30s") as client:
         futures = {}
         for i, v in todo:
-            fut = client.submit(run_point, base, spec, i, v, source, trace_dir, pure=False)
+            fut = client.submit(task, i, v, pure=False)
             futures[fut] = (i, v)
         for fut in as_completed(futures):
             i, v = futures[fut]

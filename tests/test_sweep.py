@@ -33,6 +33,13 @@ def rows(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def cli_sweep(base: Path, *specs: str) -> list[str]:
+    """The command line of a quiet one-process `fjm sweep` run as a subprocess."""
+    params = [a for spec in specs for a in ("--param", spec)]
+    cmd = [sys.executable, "-m", "fjm_cli.cli.main", "sweep", str(base), "-j", "1", "-q"]
+    return [*cmd, "--no-plots", *params]
+
+
 def wait_for_rows(folder: Path, n: int, timeout: float = 120.0) -> None:
     """Poll a running sweep until its results.csv holds at least n rows."""
     deadline = time.monotonic() + timeout
@@ -146,17 +153,7 @@ def test_a_different_spec_is_refused_on_an_existing_folder(tmp_path):
 def test_resume_after_a_kill_computes_every_point_once(tmp_path):
     base = base_file(tmp_path, short(PAPER_CNN, 8.0, dt=1e-4))  # ~0.2 s a point
     spec = ["controller.gains.*=0.8:2.0:4", "controller.adaptation.leakage=0.05,0.1,0.2"]
-    args = [
-        sys.executable,
-        "-m",
-        "fjm_cli.cli.main",
-        "sweep",
-        str(base),
-        "-j",
-        "1",
-        "-q",
-        "--no-plots",
-    ] + [a for s in spec for a in ("--param", s)]
+    args = cli_sweep(base, *spec)
     folder, log = tmp_path / "killed", tmp_path / "computed.log"
     env = {**os.environ, "FJM_SWEEP_LOG": str(log)}
     proc = subprocess.Popen([*args, "--out", str(folder)], env=env)
@@ -267,21 +264,7 @@ def test_cli_sweep_summary_and_plots(tmp_path):
 
 def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
     base = base_file(tmp_path, short(PAPER_CNN, 8.0, dt=1e-4))
-    args = [
-        sys.executable,
-        "-m",
-        "fjm_cli.cli.main",
-        "sweep",
-        str(base),
-        "-j",
-        "1",
-        "-q",
-        "--no-plots",
-        "--param",
-        "controller.gains.k1=1.0:2.0:8",
-        "--out",
-        str(tmp_path / "s"),
-    ]
+    args = [*cli_sweep(base, "controller.gains.k1=1.0:2.0:8"), "--out", str(tmp_path / "s")]
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     wait_for_rows(tmp_path / "s", 2)
     proc.send_signal(signal.SIGINT)
