@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fjm_cli import metrics as mt
-from fjm_cli._jit import jit, jit_inline
+from fjm_cli._jit import jit, jit_inline, jit_loop
 from fjm_cli.approximators import (
     CHEBYSHEV,
     N_INPUTS,
@@ -34,7 +34,12 @@ from fjm_cli.approximators import (
 from fjm_cli.controller import Adaptation, Gains, actuator, alpha_rate, backstepping, weight_rate
 from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.plant import E1, E2, PlantParams, plant_rhs
-from fjm_cli.reference import Reference, reference_derivatives
+from fjm_cli.reference import (
+    Reference,
+    half_step_rotations,
+    reference_derivatives,
+    reference_stages,
+)
 from fjm_cli.uncertainty import plant_at, torques_at
 
 OK = 0
@@ -117,9 +122,9 @@ def closed_loop_rhs(
     t_step: float,
     k: int,
     z: np.ndarray,
+    r: tuple,
     m: LoopModel,
     centers: np.ndarray,
-    ref_terms: np.ndarray,
     param_terms: np.ndarray,
     torque_terms: np.ndarray,
     held: np.ndarray,
@@ -129,6 +134,7 @@ def closed_loop_rhs(
     dz: np.ndarray,
 ) -> tuple:
     """dz/dt at stage time t of step k (started at t_step) into dz; phi gets phi(x_meas).
+    r = the reference derivatives 0..4 at t.
 
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns OUTPUTS."""
     nb = m.nb
@@ -145,7 +151,6 @@ def closed_loop_rhs(
         dl, dm = torques_at(t, t_step, torque_terms)
         d_link += dl
         d_motor += dm
-    r = reference_derivatives(t, m.ref_kind, ref_terms, m.ref_offset)
     # phi_1 = phi_2 = phi_3 = phi(x); the kind is branched here, not in approximators.basis:
     # one more compiled layer passing arrays cost more than the basis itself (measured)
     if m.net_kind == CHEBYSHEV:
@@ -256,15 +261,15 @@ def record_row(
         rec[i, j] = vals[j]
 
 
-@jit
+@jit_inline
 def observe(
     k: int,
     t: float,
     dt: float,
     z: np.ndarray,
+    r: tuple,
     m: LoopModel,
     centers: np.ndarray,
-    ref_terms: np.ndarray,
     param_terms: np.ndarray,
     torque_terms: np.ndarray,
     held: np.ndarray,
@@ -272,32 +277,31 @@ def observe(
     phi: np.ndarray,
     dphi: np.ndarray,
     xm: np.ndarray,
-    K: np.ndarray,
+    dz: np.ndarray,
     record_every: int,
     ss_from: float,
     rec: np.ndarray,
     acc: np.ndarray,
 ) -> float:
-    """Stage 1 of step k: K[0] = f(t_k, z_k), the actuator state (rate limit), the
-    metrics and every N-th record. Returns the torque held over the step (NaN: none)."""
+    """Stage 1 of step k: dz = f(t_k, z_k) (r: the reference at t_k), the actuator state (rate
+    limit), the metrics and every N-th record. Returns the torque held over the step (NaN: none)."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
         out = closed_loop_rhs(
-            t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, np.nan, phi, xm,
-            K[0],
-        )  # fmt: skip
+            t, t, k, z, r, m, centers, param_terms, torque_terms, held, np.nan, phi, xm, dz
+        )
         tau_hold = actuator(out[1], act[0], m.max_rate * dt, m.max_torque)
         act[0] = tau_hold
     out = closed_loop_rhs(
-        t, t, k, z, m, centers, ref_terms, param_terms, torque_terms, held, tau_hold, phi, xm, K[0]
+        t, t, k, z, r, m, centers, param_terms, torque_terms, held, tau_hold, phi, xm, dz
     )
     mt.accumulate(acc, t, out[2], out[0], ss_from)
     if k % record_every == 0:
-        record_row(k // record_every, t, z, K[0], out, m, centers, param_terms, phi, dphi, xm, rec)
+        record_row(k // record_every, t, z, dz, out, m, centers, param_terms, phi, dphi, xm, rec)
     return tau_hold
 
 
-@jit
+@jit_loop
 def run_steps(
     z: np.ndarray,
     k_start: int,
@@ -320,36 +324,47 @@ def run_steps(
     bound: float,
     rec: np.ndarray,
     acc: np.ndarray,
+    rot: np.ndarray,
 ) -> tuple[int, int]:
     """Advance z in place over steps k_start..k_stop-1 (t_k = k dt).
+
+    ``rot = half_step_rotations(ref_terms, dt)``; ``K`` (4, nz) and ``zs`` are scratch.
 
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
     """
-    # The RK4 stage arguments and the update are written out here with the tableau of
-    # fjm_cli.integrator (whose stage_state/combine are the same loops): calling them costs
-    # reference counting on three arrays per call, a third of the loop's time (measured).
+    # The RK4 stages are written out here with the tableau of fjm_cli.integrator (whose
+    # stage_state/combine are the generic loops). Classical RK4 has only A[s, s-1] non-zero
+    # (checked on import there), so each stage argument needs the previous stage alone; the
+    # weighted sum of the stages is accumulated in zn as they come.
     nz = z.shape[0]
+    # the reference at the stage times t, t + dt/2 (twice) and t + dt, from one sin/cos per term
+    assert RK4_C[1] == RK4_C[2] == 0.5 and RK4_C[3] == 1.0
+    K0, Ks, zn = K[0], K[1], K[2]
     for k in range(k_start, k_stop):
         t = k * dt
+        r0, r_half, r1 = reference_stages(t, m.ref_kind, ref_terms, m.ref_offset, rot)
         tau_hold = observe(
-            k, t, dt, z, m, centers, ref_terms, param_terms, torque_terms, held, act, phi, dphi,
-            xm, K, record_every, ss_from, rec, acc,
+            k, t, dt, z, r0, m, centers, param_terms, torque_terms, held, act, phi, dphi,
+            xm, K0, record_every, ss_from, rec, acc,
         )  # fmt: skip
+        prev = K0
+        for i in range(nz):
+            zn[i] = z[i]
         for s in range(1, N_STAGES):
+            h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
             for i in range(nz):
-                acc_i = 0.0
-                for j in range(s):
-                    acc_i += RK4_A[s, j] * K[j, i]
-                zs[i] = z[i] + dt * acc_i
+                zn[i] += h_b * prev[i]
+                zs[i] = z[i] + h_a * prev[i]
             closed_loop_rhs(
-                t + RK4_C[s] * dt, t, k, zs, m, centers, ref_terms, param_terms, torque_terms,
-                held, tau_hold, phi, xm, K[s],
+                t + RK4_C[s] * dt, t, k, zs, r_half if s < 3 else r1, m, centers, param_terms,
+                torque_terms, held, tau_hold, phi, xm, Ks,
             )  # fmt: skip
+            prev = Ks
+        h_b = RK4_B[N_STAGES - 1] * dt
         diverged = False
         for i in range(nz):
-            z[i] += dt * (RK4_B[0] * K[0, i] + RK4_B[1] * K[1, i] + RK4_B[2] * K[2, i]
-                          + RK4_B[3] * K[3, i])  # fmt: skip
+            z[i] = zn[i] + h_b * Ks[i]
             diverged |= not (abs(z[i]) <= bound)  # also catches NaN
         if diverged:
             return DIVERGED, k + 1
@@ -382,25 +397,32 @@ class LoopSystem:
         self.xm, self.act = np.zeros(N_INPUTS), np.zeros(1)
 
     def _arrays(self) -> tuple:
-        return self.net.centers, self.ref.terms, self.param_terms, self.torque_terms, self.held
+        return self.net.centers, self.param_terms, self.torque_terms, self.held
+
+    def reference(self, t: float) -> tuple[float, float, float, float, float]:
+        return reference_derivatives(float(t), self.ref.kind, self.ref.terms, self.ref.offset)
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         """dz/dt as a new array (for solve_ivp and tests; nominal step index 0)."""
         dz = np.empty_like(self.z0)
         z = np.ascontiguousarray(z, dtype=np.float64)
+        t = float(t)
         closed_loop_rhs(
-            float(t), float(t), 0, z, self.model, *self._arrays(), np.nan, self.phi, self.xm, dz
-        )
+            t, t, 0, z, self.reference(t), self.model, *self._arrays(), np.nan, self.phi, self.xm,
+            dz,
+        )  # fmt: skip
         return dz
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc) -> None:
         observe(
-            k, t, dt, z, self.model, *self._arrays(), self.act, self.phi, self.dphi, self.xm,
-            self.K, every, ss_from, rec, acc,
+            k, t, dt, z, self.reference(t), self.model, *self._arrays(), self.act, self.phi,
+            self.dphi, self.xm, self.K[0], every, ss_from, rec, acc,
         )  # fmt: skip
 
     def run(self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc) -> tuple[int, int]:
+        c, p, d, h = self._arrays()
         return run_steps(
-            z, k_start, k_stop, dt, self.model, *self._arrays(), self.act, self.phi, self.dphi,
-            self.xm, self.K, self.zs, every, ss_from, bound, rec, acc,
+            z, k_start, k_stop, dt, self.model, c, self.ref.terms, p, d, h, self.act, self.phi,
+            self.dphi, self.xm, self.K, self.zs, every, ss_from, bound, rec, acc,
+            half_step_rotations(self.ref.terms, dt),
         )  # fmt: skip

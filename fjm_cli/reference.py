@@ -38,22 +38,62 @@ def multisine(
 
 
 @jit
+def _add_sine(r: tuple, a: float, w: float, s: float, c: float) -> tuple:
+    """r + the derivatives 0..4 of a sin(w t + phi), given s = sin(w t + phi), c = cos(...)."""
+    w2 = w * w
+    return (
+        r[0] + a * s,
+        r[1] + a * w * c,
+        r[2] - a * w2 * s,
+        r[3] - a * w2 * w * c,
+        r[4] + a * w2 * w2 * s,
+    )
+
+
+@jit
 def reference_derivatives(
     t: float, kind: int, terms: np.ndarray, offset: float
 ) -> tuple[float, float, float, float, float]:
     """(q_ld, dq_ld, d2q_ld, d3q_ld, d4q_ld) at t."""
-    r0, r1, r2, r3, r4 = offset, 0.0, 0.0, 0.0, 0.0
+    r = (offset, 0.0, 0.0, 0.0, 0.0)
     if kind == SINE:
         for i in range(terms.shape[0]):
             a, w, ph = terms[i, 0], terms[i, 1], terms[i, 2]
-            s = np.sin(w * t + ph)
-            c = np.cos(w * t + ph)
-            r0 += a * s
-            r1 += a * w * c
-            r2 -= a * w * w * s
-            r3 -= a * w * w * w * c
-            r4 += a * w * w * w * w * s
-    return r0, r1, r2, r3, r4
+            r = _add_sine(r, a, w, np.sin(w * t + ph), np.cos(w * t + ph))
+    return r
+
+
+@jit
+def half_step_rotations(terms: np.ndarray, h: float) -> np.ndarray:
+    """(sin(w h / 2), cos(w h / 2)) per term, for ``reference_stages``."""
+    rot = np.empty((terms.shape[0], 2))
+    for i in range(terms.shape[0]):
+        rot[i, 0] = np.sin(0.5 * terms[i, 1] * h)
+        rot[i, 1] = np.cos(0.5 * terms[i, 1] * h)
+    return rot
+
+
+@jit
+def reference_stages(
+    t: float, kind: int, terms: np.ndarray, offset: float, rot: np.ndarray
+) -> tuple[tuple, tuple, tuple]:
+    """The derivatives of ``reference_derivatives`` at the RK4 stage times t, t + h/2, t + h.
+
+    The sines at t + h/2 and t + h follow from those at t by the angle-addition formulas with
+    ``rot = half_step_rotations(terms, h)``: exact up to rounding, and two libm calls per term
+    instead of six."""
+    r0 = r1 = r2 = (offset, 0.0, 0.0, 0.0, 0.0)
+    if kind == SINE:
+        for i in range(terms.shape[0]):
+            a, w, ph = terms[i, 0], terms[i, 1], terms[i, 2]
+            s0, c0 = np.sin(w * t + ph), np.cos(w * t + ph)
+            sr, cr = rot[i, 0], rot[i, 1]
+            s1, c1 = s0 * cr + c0 * sr, c0 * cr - s0 * sr
+            s2, c2 = s1 * cr + c1 * sr, c1 * cr - s1 * sr
+            r0 = _add_sine(r0, a, w, s0, c0)
+            r1 = _add_sine(r1, a, w, s1, c1)
+            r2 = _add_sine(r2, a, w, s2, c2)
+    return r0, r1, r2
 
 
 def evaluate(ref: Reference, t: float) -> tuple[float, float, float, float, float]:

@@ -37,7 +37,8 @@ def plant_at(t: float, t_step: float, p0: PlantParams, terms: np.ndarray) -> Pla
     """The true plant parameters at stage time t (steps use the step's start t_step)."""
     if terms.shape[0] == 0:
         return p0
-    rel = [1.0, 1.0, 1.0, 1.0, 1.0]
+    # scalars, not a list: the loop that calls this may not allocate (fjm_cli._jit.jit_loop)
+    r0 = r1 = r2 = r3 = r4 = 1.0
     for i in range(terms.shape[0]):
         which, kind, a, b, c = (
             int(terms[i, 0]),
@@ -47,26 +48,35 @@ def plant_at(t: float, t_step: float, p0: PlantParams, terms: np.ndarray) -> Pla
             terms[i, 4],
         )
         if kind == DRIFT:
-            rel[which] += a * np.sin(b * t + c)
+            d = a * np.sin(b * t + c)
         elif kind == STEP:
-            if t_step >= a:
-                rel[which] += b
+            d = b if t_step >= a else 0.0
         else:  # RAMP
-            rel[which] += c * min(1.0, max(0.0, (t - a) / (b - a)))
+            d = c * min(1.0, max(0.0, (t - a) / (b - a)))
+        if which == 0:
+            r0 += d
+        elif which == 1:
+            r1 += d
+        elif which == 2:
+            r2 += d
+        elif which == 3:
+            r3 += d
+        else:
+            r4 += d
     return PlantParams(
-        p0.link_inertia * rel[0],
-        p0.motor_inertia * rel[1],
-        p0.mass * rel[2],
-        p0.com_distance * rel[3],
+        p0.link_inertia * r0,
+        p0.motor_inertia * r1,
+        p0.mass * r2,
+        p0.com_distance * r3,
         p0.gravity,
-        p0.stiffness * rel[4],
+        p0.stiffness * r4,
     )
 
 
 @jit
 def torques_at(t: float, t_step: float, terms: np.ndarray) -> tuple[float, float]:
     """Deterministic disturbance torques (d_link, d_motor) [N m] at t."""
-    d = [0.0, 0.0]
+    d_link = d_motor = 0.0
     for i in range(terms.shape[0]):
         ch, kind, a, b, c = (
             int(terms[i, 0]),
@@ -75,11 +85,12 @@ def torques_at(t: float, t_step: float, terms: np.ndarray) -> tuple[float, float
             terms[i, 3],
             terms[i, 4],
         )
-        if kind == SINE:
-            d[ch] += a * np.sin(b * t + c)
-        elif t_step >= a:  # STEP
-            d[ch] += b
-    return d[0], d[1]
+        d = a * np.sin(b * t + c) if kind == SINE else (b if t_step >= a else 0.0)  # or STEP
+        if ch == 0:
+            d_link += d
+        else:
+            d_motor += d
+    return d_link, d_motor
 
 
 def param_terms(pu: ParameterUncertainty) -> np.ndarray:

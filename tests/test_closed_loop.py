@@ -6,6 +6,7 @@ import pytest
 from conftest import short
 from scipy.integrate import solve_ivp
 
+from fjm_cli import closed_loop as cl
 from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli.closed_loop import N_SIGNALS
@@ -139,3 +140,60 @@ def test_recorded_signals_have_the_expected_grid():
     assert r["time"].shape == (101,)
     np.testing.assert_allclose(np.diff(r["time"]), 1e-2, rtol=1e-9)
     assert r["alpha_hat"][0] == 500.0 and r["W1_norm"][0] == 0.0
+
+
+EVERY_FEATURE = {  # each branch of the loop: parameters, torques, noise, saturation, slew
+    "parameters": {
+        "stiffness": {
+            "drift": {"amplitude": 0.3, "frequency": 0.5},
+            "ramps": [{"start": 0.1, "stop": 0.3, "change": 0.1}],
+        },
+        "mass": {"steps": [{"time": 0.2, "change": 0.5}]},
+    },
+    "disturbances": {
+        "link": {"sines": [{"amplitude": 0.005, "frequency": 2.0}]},
+        "motor": {
+            "steps": [{"time": 0.25, "value": 0.01}],
+            "random": {"std": 0.01, "bandwidth": 20.0, "seed": 7},
+        },
+    },
+    "noise": {"std": [1e-4, 1e-3, 1e-4, 1e-3], "seed": 3},
+    "actuator": {"max_torque": 0.1, "max_rate": 2.0},
+}
+
+
+@pytest.fixture(scope="module")
+def run_steps_with_nrt():
+    """The loop's source compiled with numba's default memory management (not cached)."""
+    from numba import njit
+
+    return njit(error_model="numpy")(cl.run_steps.py_func)
+
+
+@pytest.mark.parametrize("unc", [{}, EVERY_FEATURE], ids=["nominal", "every-feature"])
+def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
+    experiment, unc, run_steps_with_nrt
+):
+    """run_steps is compiled without reference counting (fjm_cli._jit.jit_loop); the same
+    source compiled with numba's default memory management must give the same bits."""
+    exp = validate({**short(experiment, 0.4, record_every=7), "uncertainty": unc})
+    s = exp.simulation
+    outs = []
+    for fn in (cl.run_steps, run_steps_with_nrt):
+        loop = build(exp)
+        z = loop.z0.copy()
+        rec = np.full((s.n_steps // 7 + 1, N_SIGNALS), np.nan)
+        acc = mt.new_accumulator()
+        status = fn(
+            z, 0, s.n_steps, s.dt, loop.model, loop.net.centers, loop.ref.terms,
+            loop.param_terms, loop.torque_terms, loop.held, loop.act, loop.phi, loop.dphi,
+            loop.xm, loop.K, loop.zs, 7, s.steady_state_from, s.divergence_bound, rec, acc,
+            rf.half_step_rotations(loop.ref.terms, s.dt),
+        )  # fmt: skip
+        outs.append((status, z, rec, acc))
+    (st_a, z_a, rec_a, acc_a), (st_b, z_b, rec_b, acc_b) = outs
+    assert st_a == st_b == (0, s.n_steps)
+    np.testing.assert_array_equal(z_a, z_b)
+    np.testing.assert_array_equal(rec_a, rec_b)
+    np.testing.assert_array_equal(acc_a, acc_b)
+    assert np.isfinite(rec_a).all()  # every row was written

@@ -23,6 +23,19 @@ def test_reference_derivatives_are_consistent_by_finite_differences(ref):
         np.testing.assert_allclose(r[1:], fd[:-1], atol=1e-8)
 
 
+@pytest.mark.parametrize("h", [1e-4, 1e-3, 0.05])
+def test_reference_at_the_rk4_stage_times_equals_direct_evaluation(h):
+    """The angle-addition shortcut of reference_stages against sin/cos at each stage time."""
+    ref = rf.multisine([0.2, 0.05], [1.0, 7.0], [0.0, 0.3], 0.1)
+    rot = rf.half_step_rotations(ref.terms, h)
+    for t in np.linspace(0.0, 30.0, 13):
+        stages = rf.reference_stages(t, ref.kind, ref.terms, ref.offset, rot)
+        for c, r in zip((0.0, 0.5, 1.0), stages, strict=True):
+            direct = np.array(rf.evaluate(ref, t + c * h))
+            scale = 0.2 * 7.0 ** np.arange(5)  # magnitude of each derivative
+            np.testing.assert_allclose(np.array(r), direct, rtol=0, atol=1e-14 * scale.max())
+
+
 def test_sine_reference_closed_form():
     t = 0.7
     r = rf.evaluate(rf.sine(0.2, 1.5, 0.3, 0.05), t)
