@@ -6,9 +6,8 @@ by the same RK4 step; nothing is mutated outside it. The plant may carry time-va
 disturbance torques, sensor noise and actuator limits (``fjm_cli.uncertainty``) that the
 controller does not know.
 
-Hot-path functions take scalars, scalar-only named tuples and whole arrays with offsets: in numba
-a compiled call that passes arrays on to further compiled calls pays reference counting per
-array, which outweighed the arithmetic (measured). The small laws (``backstepping``,
+``run_steps`` is compiled without reference counting (``fjm_cli._jit.jit_loop``), so nothing it
+calls may allocate: scratch arrays come from ``LoopSystem``. The small laws (``backstepping``,
 ``plant_rhs``, ``weight_rate``, ``alpha_rate``) are scalar functions; the loops over the weights
 live here. ``LoopSystem`` is the convenient Python face.
 """

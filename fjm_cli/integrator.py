@@ -2,9 +2,9 @@
 
 The tableau is held as named constants and checked on import. ``rk4_step`` is the pure generic
 step for any ``f(t, y)``, built from ``stage_state`` and ``combine``. The compiled closed loop
-(``closed_loop.run_steps``) applies the same tableau with the same two loops written inline:
-numba cannot cache a compiled function that takes another compiled function as an argument, and
-calling the helpers from the loop cost reference counting on their arrays (measured).
+(``closed_loop.run_steps``) applies the same tableau written inline, using that A is
+subdiagonal (checked here) to accumulate the stages as they come: numba cannot cache a compiled
+function that takes another compiled function as an argument.
 """
 
 from __future__ import annotations
