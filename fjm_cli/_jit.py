@@ -21,4 +21,11 @@ jit_inline = njit(cache=True, error_model="numpy", inline="always")
 # from the loop may allocate (no np.empty, no lists: numba refuses to compile them here); its
 # scratch arrays come from Python. ``_nrt`` is a private numba option, so a test checks that the
 # loop gives bit-identical results to the same source compiled with NRT.
-jit_loop = njit(cache=True, error_model="numpy", _nrt=False)
+# Should a numba release drop the option, the loop falls back to the NRT build (slower, same bits).
+try:
+    from numba.core.cpu import CPUTargetOptions
+
+    _HAS_NRT_OPTION = hasattr(CPUTargetOptions, "_nrt")
+except ImportError:
+    _HAS_NRT_OPTION = False
+jit_loop = njit(cache=True, error_model="numpy", _nrt=False) if _HAS_NRT_OPTION else jit

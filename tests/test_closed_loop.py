@@ -176,6 +176,9 @@ def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
 ):
     """run_steps is compiled without reference counting (fjm_cli._jit.jit_loop); the same
     source compiled with numba's default memory management must give the same bits."""
+    from fjm_cli._jit import _HAS_NRT_OPTION
+
+    assert cl.run_steps.targetoptions.get("_nrt") is (False if _HAS_NRT_OPTION else None)
     exp = validate({**short(experiment, 0.4, record_every=7), "uncertainty": unc})
     s = exp.simulation
     outs = []
