@@ -107,12 +107,90 @@ N_SIGNALS = len(SIGNALS)
 # the rhs returns these named intermediates, in this order
 OUTPUTS = (
     "tau", "tau_cmd", "e1", "e1_ctl", "e2", "e3", "e4", "x2d", "x3d", "x4d", "Delta1", "eps1",
-    "q_ld", "E1_hat", "Delta2_hat", "E2bar_hat", "d_link", "d_motor",
+    "q_ld", "E1_hat", "Delta2_hat", "E2bar_hat", "d_link", "d_motor", "leak",
 )  # fmt: skip
 
 
 def state_size(nb: int) -> int:
     return N_INPUTS + 3 * nb + 1
+
+
+@jit_inline
+def measure(
+    k: int,
+    t: float,
+    t_step: float,
+    z: np.ndarray,
+    torque_terms: np.ndarray,
+    held: np.ndarray,
+    xm: np.ndarray,
+) -> tuple[float, float]:
+    """xm = the state the controller sees (z[0:4] plus the noise held over step k); returns
+    the disturbance torques (d_link, d_motor) at stage time t."""  # fmt: skip
+    if held.shape[0] > 0:
+        for i in range(4):
+            xm[i] = z[i] + held[k, i]
+        d_link, d_motor = held[k, 4], held[k, 5]
+    else:
+        for i in range(4):
+            xm[i] = z[i]
+        d_link, d_motor = 0.0, 0.0
+    if torque_terms.shape[0] > 0:  # (checked here: a call costs even when it returns at once)
+        dl, dm = torques_at(t, t_step, torque_terms)
+        d_link += dl
+        d_motor += dm
+    return d_link, d_motor
+
+
+@jit_inline
+def network_basis(xm: np.ndarray, m: LoopModel, centers: np.ndarray, phi: np.ndarray) -> None:
+    """phi = phi(xm), shared by the three networks (phi_1 = phi_2 = phi_3, eq. 31)."""
+    if m.net_kind == CHEBYSHEV:
+        chebyshev_basis(xm, m.order, phi)
+    else:
+        rbf_basis(xm, centers, m.width, phi)
+
+
+@jit_inline
+def control_and_plant(
+    t: float,
+    t_step: float,
+    z: np.ndarray,
+    xm: np.ndarray,
+    r: tuple,
+    E1_hat: float,
+    Delta2_hat: float,
+    E2bar_hat: float,
+    m: LoopModel,
+    param_terms: np.ndarray,
+    tau_hold: float,
+    d_link: float,
+    d_motor: float,
+    dz: np.ndarray,
+) -> tuple:
+    """Given the network outputs: the control law (6)-(26), the actuator, the plant (1) and
+    alpha_hat (39). Writes dz[0:4] and dz[alpha_hat]; returns OUTPUTS."""
+    oa = 4 + 3 * m.nb
+    alpha_hat = z[oa]
+    e1, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, tau_cmd = backstepping(
+        xm[0], xm[1], xm[2], xm[3], r, E1_hat, Delta2_hat, E2bar_hat, alpha_hat, m.gains
+    )
+    if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
+        tau = tau_hold
+    elif m.max_torque < np.inf:
+        tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
+    else:
+        tau = tau_cmd
+    p = plant_at(t, t_step, m.plant, param_terms) if param_terms.shape[0] > 0 else m.plant
+    dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, p, d_link, d_motor)
+    a = m.adapt
+    dz[oa] = alpha_rate(e4, tau_cmd, alpha_hat, a)  # (39), with the controller's own tau
+    leak = a.leakage * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)  # n ||xi||, eq. (33)
+    e1_true = z[0] - r[0]
+    return (
+        tau, tau_cmd, e1_true, e1, e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, r[0],
+        E1_hat, Delta2_hat, E2bar_hat, d_link, d_motor, leak,
+    )  # fmt: skip
 
 
 @jit_inline
@@ -137,54 +215,25 @@ def closed_loop_rhs(
 
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns OUTPUTS."""
     nb = m.nb
-    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
-    if held.shape[0] > 0:  # the controller sees the measured state
-        for i in range(4):
-            xm[i] = z[i] + held[k, i]
-        d_link, d_motor = held[k, 4], held[k, 5]
-    else:
-        for i in range(4):
-            xm[i] = z[i]
-        d_link, d_motor = 0.0, 0.0
-    if torque_terms.shape[0] > 0:  # (checked here: a call costs even when it returns at once)
-        dl, dm = torques_at(t, t_step, torque_terms)
-        d_link += dl
-        d_motor += dm
-    # phi_1 = phi_2 = phi_3 = phi(x); the kind is branched here, not in approximators.basis:
-    # one more compiled layer passing arrays cost more than the basis itself (measured)
-    if m.net_kind == CHEBYSHEV:
-        chebyshev_basis(xm, m.order, phi)
-    else:
-        rbf_basis(xm, centers, m.width, phi)
+    o1, o2, o3 = 4, 4 + nb, 4 + 2 * nb
+    d_link, d_motor = measure(k, t, t_step, z, torque_terms, held, xm)
+    network_basis(xm, m, centers, phi)
     E1_hat = Delta2_hat = E2bar_hat = 0.0  # (31)
     for j in range(nb):
         E1_hat += z[o1 + j] * phi[j]
         Delta2_hat += z[o2 + j] * phi[j]
         E2bar_hat += z[o3 + j] * phi[j]
-    alpha_hat = z[oa]
-    e1, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, tau_cmd = backstepping(
-        xm[0], xm[1], xm[2], xm[3], r, E1_hat, Delta2_hat, E2bar_hat, alpha_hat, m.gains
-    )
-    if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
-        tau = tau_hold
-    elif m.max_torque < np.inf:
-        tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
-    else:
-        tau = tau_cmd
-    p = plant_at(t, t_step, m.plant, param_terms) if param_terms.shape[0] > 0 else m.plant
-    dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, p, d_link, d_motor)
+    out = control_and_plant(
+        t, t_step, z, xm, r, E1_hat, Delta2_hat, E2bar_hat, m, param_terms, tau_hold, d_link,
+        d_motor, dz,
+    )  # fmt: skip
+    e2, e3, e4, leak = out[4], out[5], out[6], out[18]
     a = m.adapt
-    leak = a.leakage * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)  # n ||xi||, eq. (33)
-    for j in range(nb):
+    for j in range(nb):  # (33)
         dz[o1 + j] = weight_rate(phi[j], e2, z[o1 + j], a.gamma1, leak)
         dz[o2 + j] = weight_rate(phi[j], e3, z[o2 + j], a.gamma2, leak)
         dz[o3 + j] = weight_rate(phi[j], e4, z[o3 + j], a.gamma3, leak)
-    dz[oa] = alpha_rate(e4, tau_cmd, alpha_hat, a)  # (39), with the controller's own tau
-    e1_true = z[0] - r[0]
-    return (
-        tau, tau_cmd, e1_true, e1, e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, r[0],
-        E1_hat, Delta2_hat, E2bar_hat, d_link, d_motor,
-    )  # fmt: skip
+    return out
 
 
 @jit
@@ -281,9 +330,10 @@ def observe(
     ss_from: float,
     rec: np.ndarray,
     acc: np.ndarray,
-) -> float:
+) -> tuple:
     """Stage 1 of step k: dz = f(t_k, z_k) (r: the reference at t_k), the actuator state (rate
-    limit), the metrics and every N-th record. Returns the torque held over the step (NaN: none)."""
+    limit), the metrics and every N-th record. Returns the torque held over the step (NaN: none)
+    and the OUTPUTS of the stage."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
         out = closed_loop_rhs(
@@ -297,7 +347,7 @@ def observe(
     mt.accumulate(acc, t, out[2], out[0], ss_from)
     if k % record_every == 0:
         record_row(k // record_every, t, z, dz, out, m, centers, param_terms, phi, dphi, xm, rec)
-    return tau_hold
+    return tau_hold, out
 
 
 @jit_loop
@@ -327,7 +377,7 @@ def run_steps(
 ) -> tuple[int, int]:
     """Advance z in place over steps k_start..k_stop-1 (t_k = k dt).
 
-    ``rot = half_step_rotations(ref_terms, dt)``; ``K`` (4, nz) and ``zs`` are scratch.
+    ``rot = half_step_rotations(ref_terms, dt)``; ``K`` (3, nz) and ``zs`` are scratch.
 
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
@@ -343,7 +393,7 @@ def run_steps(
     for k in range(k_start, k_stop):
         t = k * dt
         r0, r_half, r1 = reference_stages(t, m.ref_kind, ref_terms, m.ref_offset, rot)
-        tau_hold = observe(
+        tau_hold, _ = observe(
             k, t, dt, z, r0, m, centers, param_terms, torque_terms, held, act, phi, dphi,
             xm, K0, record_every, ss_from, rec, acc,
         )  # fmt: skip
@@ -392,7 +442,7 @@ class LoopSystem:
         nb = n_basis(self.net)
         nz = state_size(nb)
         self.phi, self.dphi = np.zeros(nb), np.zeros((nb, N_INPUTS))
-        self.K, self.zs = np.zeros((N_STAGES, nz)), np.zeros(nz)
+        self.K, self.zs = np.zeros((3, nz)), np.zeros(nz)
         self.xm, self.act = np.zeros(N_INPUTS), np.zeros(1)
 
     def _arrays(self) -> tuple:
@@ -418,9 +468,12 @@ class LoopSystem:
             self.dphi, self.xm, self.K[0], every, ss_from, rec, acc,
         )  # fmt: skip
 
-    def run(self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc) -> tuple[int, int]:
+    def run(
+        self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, steps=None
+    ) -> tuple[int, int]:
+        """``run_steps`` on this system (``steps``: another compilation of it, for tests)."""
         c, p, d, h = self._arrays()
-        return run_steps(
+        return (steps or run_steps)(
             z, k_start, k_stop, dt, self.model, c, self.ref.terms, p, d, h, self.act, self.phi,
             self.dphi, self.xm, self.K, self.zs, every, ss_from, bound, rec, acc,
             half_step_rotations(self.ref.terms, dt),

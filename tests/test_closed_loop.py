@@ -11,6 +11,7 @@ from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli.closed_loop import N_SIGNALS
 from fjm_cli.config import validate
+from fjm_cli.integrator import rk4_step
 from fjm_cli.simulate import build, simulate
 
 
@@ -187,12 +188,9 @@ def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
         z = loop.z0.copy()
         rec = np.full((s.n_steps // 7 + 1, N_SIGNALS), np.nan)
         acc = mt.new_accumulator()
-        status = fn(
-            z, 0, s.n_steps, s.dt, loop.model, loop.net.centers, loop.ref.terms,
-            loop.param_terms, loop.torque_terms, loop.held, loop.act, loop.phi, loop.dphi,
-            loop.xm, loop.K, loop.zs, 7, s.steady_state_from, s.divergence_bound, rec, acc,
-            rf.half_step_rotations(loop.ref.terms, s.dt),
-        )  # fmt: skip
+        status = loop.run(
+            z, 0, s.n_steps, s.dt, 7, s.steady_state_from, s.divergence_bound, rec, acc, steps=fn
+        )
         outs.append((status, z, rec, acc))
     (st_a, z_a, rec_a, acc_a), (st_b, z_b, rec_b, acc_b) = outs
     assert st_a == st_b == (0, s.n_steps)
@@ -200,3 +198,17 @@ def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
     np.testing.assert_array_equal(rec_a, rec_b)
     np.testing.assert_array_equal(acc_a, acc_b)
     assert np.isfinite(rec_a).all()  # every row was written
+
+
+def test_compiled_loop_is_the_generic_rk4_step_of_the_rhs(experiment):
+    """run_steps (stages written inline) against integrator.rk4_step on LoopSystem.rhs: the same
+    method, so they differ by rounding only."""
+    exp = validate(short(experiment, 0.02))
+    loop = build(exp)
+    dt, n = exp.simulation.dt, exp.simulation.n_steps
+    y = loop.z0.copy()
+    for k in range(n):
+        y = rk4_step(loop.rhs, k * dt, y, dt)
+    z = _run_loop(experiment, 0.02, dt)
+    np.testing.assert_allclose(z, y, rtol=1e-12, atol=1e-12)
+    assert np.abs(z - loop.z0).max() > 1e-3  # the weights did move
