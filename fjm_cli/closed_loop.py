@@ -326,14 +326,14 @@ def observe(
     dphi: np.ndarray,
     xm: np.ndarray,
     dz: np.ndarray,
-    record_every: int,
+    row: int,
     ss_from: float,
     rec: np.ndarray,
     acc: np.ndarray,
 ) -> tuple:
     """Stage 1 of step k: dz = f(t_k, z_k) (r: the reference at t_k), the actuator state (rate
-    limit), the metrics and every N-th record. Returns the torque held over the step (NaN: none)
-    and the OUTPUTS of the stage."""
+    limit), the metrics, and row ``row`` of the record buffer (none if negative). Returns the
+    torque held over the step (NaN: none) and the OUTPUTS of the stage."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
         out = closed_loop_rhs(
@@ -345,8 +345,8 @@ def observe(
         t, t, k, z, r, m, centers, param_terms, torque_terms, held, tau_hold, phi, xm, dz
     )
     mt.accumulate(acc, t, out[2], out[0], ss_from)
-    if k % record_every == 0:
-        record_row(k // record_every, t, z, dz, out, m, centers, param_terms, phi, dphi, xm, rec)
+    if row >= 0:
+        record_row(row, t, z, dz, out, m, centers, param_terms, phi, dphi, xm, rec)
     return tau_hold, out
 
 
@@ -390,12 +390,19 @@ def run_steps(
     # the reference at the stage times t, t + dt/2 (twice) and t + dt, from one sin/cos per term
     assert RK4_C[1] == RK4_C[2] == 0.5 and RK4_C[3] == 1.0
     K0, Ks, zn = K[0], K[1], K[2]
+    next_row = (k_start + record_every - 1) // record_every  # a countdown, not k % N per step
+    next_k = next_row * record_every
     for k in range(k_start, k_stop):
         t = k * dt
+        row = -1
+        if k == next_k:
+            row = next_row
+            next_row += 1
+            next_k += record_every
         r0, r_half, r1 = reference_stages(t, m.ref_kind, ref_terms, m.ref_offset, rot)
         tau_hold, _ = observe(
             k, t, dt, z, r0, m, centers, param_terms, torque_terms, held, act, phi, dphi,
-            xm, K0, record_every, ss_from, rec, acc,
+            xm, K0, row, ss_from, rec, acc,
         )  # fmt: skip
         prev = K0
         for i in range(nz):
@@ -463,9 +470,10 @@ class LoopSystem:
         return dz
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc) -> None:
+        row = k // every if k % every == 0 else -1
         observe(
             k, t, dt, z, self.reference(t), self.model, *self._arrays(), self.act, self.phi,
-            self.dphi, self.xm, self.K[0], every, ss_from, rec, acc,
+            self.dphi, self.xm, self.K[0], row, ss_from, rec, acc,
         )  # fmt: skip
 
     def run(

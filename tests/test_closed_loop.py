@@ -212,3 +212,19 @@ def test_compiled_loop_is_the_generic_rk4_step_of_the_rhs(experiment):
     z = _run_loop(experiment, 0.02, dt)
     np.testing.assert_allclose(z, y, rtol=1e-12, atol=1e-12)
     assert np.abs(z - loop.z0).max() > 1e-3  # the weights did move
+
+
+def test_chunked_run_records_the_same_rows_as_one_chunk(monkeypatch):
+    """simulate() runs the loop in chunks (for progress); a record interval that does not divide
+    the chunk length must not shift or drop rows."""
+    from fjm_cli import simulate as sm
+
+    exp = {"simulation": {"duration": 0.5, "steady_state_from": 0.25, "record_every": 7}}
+    monkeypatch.setattr(sm, "CHUNK_STEPS", 1000)
+    a = simulate(exp)
+    monkeypatch.setattr(sm, "CHUNK_STEPS", 10**9)
+    b = simulate(exp)
+    assert a.metrics == b.metrics
+    for k in a.signals:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    np.testing.assert_allclose(np.diff(a["time"]), 7e-4, rtol=1e-9)
