@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -41,24 +42,29 @@ print(json.dumps({"wall": wall, "itae": float(sol.y[-1, -1]), "nfev": int(sol.nf
 """
 
 
-def time_compiled(repeats: int = 5) -> tuple[float, float]:
+def time_compiled(repeats: int = 7) -> tuple[float, float, float]:
+    """(best, median, ITAE) of ``repeats`` runs after a warm-up."""
     from fjm_cli.config import load_experiment
     from fjm_cli.simulate import simulate
 
     exp = load_experiment(CONFIG)
     simulate(exp)  # compile / load the cache
-    best, itae = float("inf"), 0.0
+    times, itae = [], 0.0
     for _ in range(repeats):
         t0 = time.perf_counter()
         r = simulate(exp)
-        best = min(best, time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
         itae = r.metrics["itae"]
-    return best, itae
+    return min(times), statistics.median(times), itae
 
 
 def main() -> None:
-    compiled, itae = time_compiled()
-    print(f"compiled RK4 loop (300,000 steps): {compiled:.3f} s  ITAE {itae:.6f}", flush=True)
+    compiled, median, itae = time_compiled()
+    print(
+        f"compiled RK4 loop (300,000 steps): best {compiled:.3f} s, median {median:.3f} s  "
+        f"ITAE {itae:.6f}",
+        flush=True,
+    )
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     out = subprocess.run(
         [sys.executable, "-c", REFERENCE, str(CONFIG)],
@@ -78,6 +84,7 @@ def main() -> None:
     print(f"targets: loop <= 0.2 s: {compiled <= 0.2}; >= 30x: {ratio >= 30}")
     report = {
         "compiled_loop_s": compiled,
+        "compiled_loop_median_s": median,
         "compiled_itae": itae,
         "reference_s": ref["wall"],
         "reference_itae": ref["itae"],
