@@ -126,7 +126,7 @@ def measure(
     xm: np.ndarray,
 ) -> tuple[float, float]:
     """xm = the state the controller sees (z[0:4] plus the noise held over step k); returns
-    the disturbance torques (d_link, d_motor) at stage time t."""  # fmt: skip
+    the disturbance torques (d_link, d_motor) at stage time t."""
     if held.shape[0] > 0:
         for i in range(4):
             xm[i] = z[i] + held[k, i]
@@ -387,7 +387,7 @@ def run_steps(
     # (checked on import there), so each stage argument needs the previous stage alone; the
     # weighted sum of the stages is accumulated in zn as they come.
     nz = z.shape[0]
-    # the reference at the stage times t, t + dt/2 (twice) and t + dt, from one sin/cos per term
+    # reference_stages gives the reference at t, t + dt/2 and t + dt: the stage times of RK4_C
     assert RK4_C[1] == RK4_C[2] == 0.5 and RK4_C[3] == 1.0
     K0, Ks, zn = K[0], K[1], K[2]
     next_row = (k_start + record_every - 1) // record_every  # a countdown, not k % N per step

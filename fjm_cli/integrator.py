@@ -48,6 +48,8 @@ def _check_tableau() -> None:
     bad = {k: v for k, v in res.items() if abs(v) > 1e-14}
     if bad or np.any(np.triu(RK4_A) != 0.0):
         raise AssertionError(f"RK4 tableau is inconsistent: {bad}")
+    if np.any(np.tril(RK4_A, -2) != 0.0):  # closed_loop.run_steps uses A[s, s-1] alone
+        raise AssertionError("RK4 tableau: A must be non-zero on its subdiagonal only")
 
 
 _check_tableau()

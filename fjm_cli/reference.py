@@ -80,8 +80,8 @@ def reference_stages(
     """The derivatives of ``reference_derivatives`` at the RK4 stage times t, t + h/2, t + h.
 
     The sines at t + h/2 and t + h follow from those at t by the angle-addition formulas with
-    ``rot = half_step_rotations(terms, h)``: exact up to rounding, and two libm calls per term
-    instead of six."""
+    ``rot = half_step_rotations(terms, h)``: exact up to rounding, with one sin and one cos per
+    term and step instead of one of each per stage."""
     r0 = r1 = r2 = (offset, 0.0, 0.0, 0.0, 0.0)
     if kind == SINE:
         for i in range(terms.shape[0]):
