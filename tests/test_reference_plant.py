@@ -32,8 +32,8 @@ def test_reference_at_the_rk4_stage_times_equals_direct_evaluation(h):
         stages = rf.reference_stages(t, ref.kind, ref.terms, ref.offset, rot)
         for c, r in zip((0.0, 0.5, 1.0), stages, strict=True):
             direct = np.array(rf.evaluate(ref, t + c * h))
-            scale = 0.2 * 7.0 ** np.arange(5)  # magnitude of each derivative
-            np.testing.assert_allclose(np.array(r), direct, rtol=0, atol=1e-14 * scale.max())
+            # rounding, relative to the largest derivative (about 0.2 * 7^4 here)
+            np.testing.assert_allclose(np.array(r), direct, rtol=0, atol=1e-14 * 0.2 * 7.0**4)
 
 
 def test_sine_reference_closed_form():
