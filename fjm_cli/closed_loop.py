@@ -22,13 +22,11 @@ import numpy as np
 from fjm_cli import metrics as mt
 from fjm_cli._jit import jit, jit_inline, jit_loop
 from fjm_cli.approximators import (
-    CHEBYSHEV,
     N_INPUTS,
     Network,
+    basis,
     basis_jacobian,
-    chebyshev_basis,
     n_basis,
-    rbf_basis,
 )
 from fjm_cli.controller import Adaptation, Gains, actuator, alpha_rate, backstepping, weight_rate
 from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
@@ -143,15 +141,6 @@ def measure(
 
 
 @jit_inline
-def network_basis(xm: np.ndarray, m: LoopModel, centers: np.ndarray, phi: np.ndarray) -> None:
-    """phi = phi(xm), shared by the three networks (phi_1 = phi_2 = phi_3, eq. 31)."""
-    if m.net_kind == CHEBYSHEV:
-        chebyshev_basis(xm, m.order, phi)
-    else:
-        rbf_basis(xm, centers, m.width, phi)
-
-
-@jit_inline
 def control_and_plant(
     t: float,
     t_step: float,
@@ -217,7 +206,7 @@ def closed_loop_rhs(
     nb = m.nb
     o1, o2, o3 = 4, 4 + nb, 4 + 2 * nb
     d_link, d_motor = measure(k, t, t_step, z, torque_terms, held, xm)
-    network_basis(xm, m, centers, phi)
+    basis(xm, m.net_kind, m.order, centers, m.width, phi)  # phi_1 = phi_2 = phi_3 (31)
     E1_hat = Delta2_hat = E2bar_hat = 0.0  # (31)
     for j in range(nb):
         E1_hat += z[o1 + j] * phi[j]
