@@ -33,6 +33,18 @@ _PLANT_INDEX = {name: i for i, name in enumerate(PlantParams._fields)}
 
 
 @jit
+def _term(terms: np.ndarray, i: int, t: float, t_step: float) -> tuple[int, float]:
+    """(target, value at t) of row i of ``param_terms`` or ``torque_terms``: DRIFT and SINE are
+    a sin(b t + c), STEP is b from t_step >= a, RAMP is c * clip((t - a) / (b - a), 0, 1)."""
+    which, kind, a, b, c = int(terms[i, 0]), int(terms[i, 1]), terms[i, 2], terms[i, 3], terms[i, 4]
+    if kind in (DRIFT, SINE):
+        return which, a * np.sin(b * t + c)
+    if kind == STEP:
+        return which, b if t_step >= a else 0.0
+    return which, c * min(1.0, max(0.0, (t - a) / (b - a)))  # RAMP
+
+
+@jit
 def plant_at(t: float, t_step: float, p0: PlantParams, terms: np.ndarray) -> PlantParams:
     """The true plant parameters at stage time t (steps use the step's start t_step)."""
     if terms.shape[0] == 0:
@@ -40,19 +52,7 @@ def plant_at(t: float, t_step: float, p0: PlantParams, terms: np.ndarray) -> Pla
     # scalars, not a list: the loop that calls this may not allocate (fjm_cli._jit.jit_loop)
     r0 = r1 = r2 = r3 = r4 = 1.0
     for i in range(terms.shape[0]):
-        which, kind, a, b, c = (
-            int(terms[i, 0]),
-            int(terms[i, 1]),
-            terms[i, 2],
-            terms[i, 3],
-            terms[i, 4],
-        )
-        if kind == DRIFT:
-            d = a * np.sin(b * t + c)
-        elif kind == STEP:
-            d = b if t_step >= a else 0.0
-        else:  # RAMP
-            d = c * min(1.0, max(0.0, (t - a) / (b - a)))
+        which, d = _term(terms, i, t, t_step)
         if which == 0:
             r0 += d
         elif which == 1:
@@ -78,14 +78,7 @@ def torques_at(t: float, t_step: float, terms: np.ndarray) -> tuple[float, float
     """Deterministic disturbance torques (d_link, d_motor) [N m] at t."""
     d_link = d_motor = 0.0
     for i in range(terms.shape[0]):
-        ch, kind, a, b, c = (
-            int(terms[i, 0]),
-            int(terms[i, 1]),
-            terms[i, 2],
-            terms[i, 3],
-            terms[i, 4],
-        )
-        d = a * np.sin(b * t + c) if kind == SINE else (b if t_step >= a else 0.0)  # or STEP
+        ch, d = _term(terms, i, t, t_step)
         if ch == 0:
             d_link += d
         else:
