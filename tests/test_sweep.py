@@ -40,6 +40,12 @@ def cli_sweep(base: Path, *specs: str) -> list[str]:
     return [*cmd, "--no-plots", *params]
 
 
+def invoke_sweep(tmp: Path, out: Path, *specs: str):
+    """`fjm sweep` in-process on the default base experiment, one job."""
+    params = [arg for spec in specs for arg in ("--param", spec)]
+    return runner.invoke(app, ["sweep", str(base_file(tmp)), "-j", "1", "--out", str(out), *params])
+
+
 def wait_for_rows(folder: Path, n: int, timeout: float = 120.0) -> None:
     """Poll a running sweep until its results.csv holds at least n rows."""
     deadline = time.monotonic() + timeout
@@ -95,31 +101,9 @@ def test_range_needs_random_and_random_is_seeded():
 
 
 def test_cli_bad_spec_exits_2(tmp_path):
-    r = runner.invoke(
-        app,
-        [
-            "sweep",
-            str(base_file(tmp_path)),
-            "--param",
-            "controller.gains.k1=1:2",
-            "--out",
-            str(tmp_path / "s"),
-        ],
-    )
+    r = invoke_sweep(tmp_path, tmp_path / "s", "controller.gains.k1=1:2")
     assert r.exit_code == 2 and "START:STOP:NUM" in r.output
-    r = runner.invoke(
-        app,
-        [
-            "sweep",
-            str(base_file(tmp_path)),
-            "--param",
-            "controller.gainz.k1=1",
-            "--out",
-            str(tmp_path / "s2"),
-            "-j",
-            "1",
-        ],
-    )
+    r = invoke_sweep(tmp_path, tmp_path / "s2", "controller.gainz.k1=1")
     assert r.exit_code == 2 and "controller.gainz" in r.output
 
 
@@ -222,22 +206,12 @@ def test_dask_local_cluster_gives_the_same_rows(tmp_path):
 
 def test_cli_sweep_summary_and_plots(tmp_path):
     out = tmp_path / "s"
-    r = runner.invoke(
-        app,
-        [
-            "sweep",
-            str(base_file(tmp_path)),
-            "-j",
-            "1",
-            "--out",
-            str(out),
-            "--param",
-            "controller.approximator.kind=chebyshev,rbf",
-            "--param",
-            "controller.gains.*=1.0,2.0",
-            "--param",
-            "controller.adaptation.leakage=0.05,0.1",
-        ],
+    r = invoke_sweep(
+        tmp_path,
+        out,
+        "controller.approximator.kind=chebyshev,rbf",
+        "controller.gains.*=1.0,2.0",
+        "controller.adaptation.leakage=0.05,0.1",
     )
     assert r.exit_code == 0, r.output
     assert (out / "stability_map_itae.png").exists() and (out / "summary.md").exists()
@@ -246,19 +220,7 @@ def test_cli_sweep_summary_and_plots(tmp_path):
     assert r.exit_code == 0, r.output
     assert (out / "stability_map_max_ss_error.pdf").exists()
     one = tmp_path / "one"
-    r = runner.invoke(
-        app,
-        [
-            "sweep",
-            str(base_file(tmp_path)),
-            "-j",
-            "1",
-            "--out",
-            str(one),
-            "--param",
-            "controller.gains.k1=1.0,2.0",
-        ],
-    )
+    r = invoke_sweep(tmp_path, one, "controller.gains.k1=1.0,2.0")
     assert r.exit_code == 0 and (one / "sweep_itae.png").exists()
 
 
