@@ -358,13 +358,15 @@ def run_steps(
     K: np.ndarray,
     zs: np.ndarray,
     record_every: int,
+    row0: int,
     ss_from: float,
     bound: float,
     rec: np.ndarray,
     acc: np.ndarray,
     rot: np.ndarray,
 ) -> tuple[int, int]:
-    """Advance z in place over steps k_start..k_stop-1 (t_k = k dt).
+    """Advance z in place over steps k_start..k_stop-1 (t_k = k dt). Step k = i record_every
+    is recorded in row i - row0 of ``rec`` (a buffer for one chunk of the run).
 
     ``rot = half_step_rotations(ref_terms, dt)``; ``K`` (3, nz) and ``zs`` are scratch.
 
@@ -385,7 +387,7 @@ def run_steps(
         t = k * dt
         row = -1
         if k == next_k:
-            row = next_row
+            row = next_row - row0
             next_row += 1
             next_k += record_every
         r0, r_half, r1 = reference_stages(t, m.ref_kind, ref_terms, m.ref_offset, rot)
@@ -458,20 +460,20 @@ class LoopSystem:
         )  # fmt: skip
         return dz
 
-    def observe(self, k, t, dt, z, every, ss_from, rec, acc) -> None:
-        row = k // every if k % every == 0 else -1
+    def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
+        row = k // every - row0 if k % every == 0 else -1
         observe(
             k, t, dt, z, self.reference(t), self.model, *self._arrays(), self.act, self.phi,
             self.dphi, self.xm, self.K[0], row, ss_from, rec, acc,
         )  # fmt: skip
 
     def run(
-        self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, steps=None
+        self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, steps=None, row0=0
     ) -> tuple[int, int]:
         """``run_steps`` on this system (``steps``: another compilation of it, for tests)."""
         c, p, d, h = self._arrays()
         return (steps or run_steps)(
             z, k_start, k_stop, dt, self.model, c, self.ref.terms, p, d, h, self.act, self.phi,
-            self.dphi, self.xm, self.K, self.zs, every, ss_from, bound, rec, acc,
+            self.dphi, self.xm, self.K, self.zs, every, row0, ss_from, bound, rec, acc,
             half_step_rotations(self.ref.terms, dt),
         )  # fmt: skip

@@ -30,26 +30,124 @@ class ExperimentError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------- YAML
+MAX_FILE_BYTES = 1 << 20  # an experiment or overlay file is at most 1 MiB
+MAX_NODES = 100_000  # YAML nodes after expanding aliases (a 1 KB alias bomb expands to 1e9)
+MAX_DEPTH = 64  # nesting of mappings and sequences
+
+_INT, _FLOAT = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_SEXAGESIMAL = "tag:fjm,2026:sexagesimal"
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads 1e-4 (no dot) as a float, as users write it."""
+    """SafeLoader with YAML 1.2 numbers (1e-4 is a float; 1:30 is refused, not 90) that refuses
+    duplicate keys instead of keeping the last one."""
+
+    yaml_implicit_resolvers: typing.ClassVar = {
+        first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT, _FLOAT)]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                try:
+                    dup = key in seen
+                    seen.add(key)
+                except TypeError:
+                    continue  # unhashable keys are refused by the constructor itself
+                if dup:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {str(key)[:40]!r}", key_node.start_mark
+                    )
+        return super().construct_mapping(node, deep)
+
+
+def _refuse_sexagesimal(loader: _Loader, node: yaml.Node) -> Any:
+    raise yaml.constructor.ConstructorError(
+        None,
+        None,
+        f"{node.value!r} is a YAML 1.1 base-60 number; write the value in plain decimal "
+        "(or quote it if it is text)",
+        node.start_mark,
+    )
 
 
 _Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
+    _INT,
+    re.compile(r"^(?:[-+]?(?:0|[1-9][0-9_]*)|[-+]?0x[0-9a-fA-F_]+|[-+]?0o[0-7_]+)$"),
+    list("-+0123456789"),
+)
+_Loader.add_implicit_resolver(
+    _FLOAT,
     re.compile(
         r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
         |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |\.[0-9_]+(?:[eE][-+][0-9]+)?
+        |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
         |[-+]?\.(?:inf|Inf|INF)
         |\.(?:nan|NaN|NAN))$""",
         re.X,
     ),
     list("-+0123456789."),
 )
+_Loader.add_implicit_resolver(
+    _SEXAGESIMAL,
+    re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$"),
+    list("-+0123456789"),
+)
+_Loader.add_constructor(_SEXAGESIMAL, _refuse_sexagesimal)
+
+
+class YAMLTooLarge(yaml.YAMLError):
+    """Input that would expand beyond MAX_NODES or nest deeper than MAX_DEPTH."""
+
+    def __init__(self, problem: str, mark: Any = None) -> None:
+        super().__init__(problem)
+        self.problem, self.problem_mark = problem, mark
+
+
+def _check_size(text: str) -> None:
+    """Walk the event stream (not recursive, nothing built) and refuse input whose nodes,
+    counting every alias expansion, exceed MAX_NODES, or that nests deeper than MAX_DEPTH."""
+    sizes: dict[str, int] = {}  # expanded size of each anchored node
+    stack: list[list[Any]] = []  # [anchor, expanded size so far] per open collection
+    total = 0
+    for ev in yaml.parse(text, Loader=_Loader):
+        grow = 0
+        if isinstance(ev, yaml.AliasEvent):
+            grow = sizes.get(ev.anchor, 1)
+        elif isinstance(ev, yaml.ScalarEvent):
+            grow = 1
+            if ev.anchor:
+                sizes[ev.anchor] = 1
+        elif isinstance(ev, yaml.MappingStartEvent | yaml.SequenceStartEvent):
+            if len(stack) >= MAX_DEPTH:
+                raise YAMLTooLarge(f"nested deeper than {MAX_DEPTH} levels", ev.start_mark)
+            total += 1
+            stack.append([ev.anchor, 1])
+        elif isinstance(ev, yaml.MappingEndEvent | yaml.SequenceEndEvent):
+            anchor, n = stack.pop()
+            if anchor:
+                sizes[anchor] = n
+            if stack:
+                stack[-1][1] += n
+        if grow:
+            total += grow
+            if stack:
+                stack[-1][1] += grow
+        if total > MAX_NODES:
+            raise YAMLTooLarge(
+                f"expands to more than {MAX_NODES} values (aliases counted as expanded)",
+                getattr(ev, "start_mark", None),
+            )
 
 
 def load_yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
+    """Parse YAML safely: size-checked first, then a SafeLoader subclass (no arbitrary objects)."""
+    _check_size(text)
+    return yaml.load(text, Loader=_Loader)
 
 
 def dump_yaml(data: Any) -> str:
@@ -168,7 +266,19 @@ class AdaptationConfig(_Model):
         return self
 
 
+def _default_kind(data: Any, key: str, kind: str) -> Any:
+    """A union section written without ``kind`` gets its documented default kind."""
+    if isinstance(data, dict) and isinstance(data.get(key), dict) and "kind" not in data[key]:
+        return {**data, key: {"kind": kind, **data[key]}}
+    return data
+
+
 class ControllerConfig(_Model):
+    @model_validator(mode="before")
+    @classmethod
+    def _approximator_kind(cls, data: Any) -> Any:
+        return _default_kind(data, "approximator", "chebyshev")
+
     gains: GainsConfig = Field(default_factory=GainsConfig)
     approximator: Approximator = Field(default_factory=ChebyshevConfig)
     adaptation: AdaptationConfig = Field(default_factory=AdaptationConfig)
@@ -337,6 +447,11 @@ class Experiment(_Model):
         description="published values of metrics for this experiment, shown beside ours",
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _reference_kind(cls, data: Any) -> Any:
+        return _default_kind(data, "reference", "sine")
+
     @model_validator(mode="after")
     def _uncertainty_within_run(self) -> Experiment:
         T = self.simulation.duration
@@ -402,10 +517,18 @@ def _loc(loc: tuple[Any, ...]) -> str:
     return "".join(parts) or "(top level)"
 
 
+def _short_repr(value: Any, limit: int = 60) -> str:
+    """repr of a scalar, cut to ``limit`` characters (input is never formatted unbounded)."""
+    text = (
+        repr(value) if isinstance(value, str | int | float | bool | None) else type(value).__name__
+    )
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def format_validation_error(err: ValidationError, source: str) -> str:
     lines = [f"{source}: invalid experiment"]
     seen = set()
-    for e in err.errors():
+    for e in err.errors()[:20]:
         where = _loc(tuple(e["loc"]))
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
@@ -417,8 +540,8 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         got = e.get("input")
         shown = (
             ""
-            if e["type"] in {"missing", "extra_forbidden"} or isinstance(got, dict)
-            else f" (got {got!r})"
+            if e["type"] in {"missing", "extra_forbidden"} or isinstance(got, dict | list)
+            else f" (got {_short_repr(got)})"
         )
         lines.append(f"  {msg}{shown}" if where == "(top level)" else f"  {where}: {msg}{shown}")
     return "\n".join(lines)
@@ -435,22 +558,49 @@ def validate(data: Any, source: str = "<experiment>") -> Experiment:
         raise ExperimentError(format_validation_error(err, source)) from None
 
 
-def read_raw(path: str | Path) -> dict[str, Any]:
-    """Parse an experiment file to a plain dict (no validation)."""
+def read_text_file(path: str | Path, what: str = "experiment") -> str:
+    """The text of a small input file, or an ExperimentError that says what is wrong with it.
+    OS failures other than a missing file (permission, I/O) propagate as OSError (exit 4)."""
     p = Path(path)
-    if not p.is_file():
-        raise ExperimentError(f"{p}: no such experiment file")
+    if p.is_dir():
+        raise ExperimentError(f"{p}: is a folder, not {what} file")
+    if not p.exists():
+        raise ExperimentError(f"{p}: no such {what} file")
+    size = p.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise ExperimentError(f"{p}: {size} bytes; {what} files are at most {MAX_FILE_BYTES} bytes")
+    raw = p.read_bytes()
     try:
-        data = load_yaml(p.read_text())
+        if b"\0" in raw:
+            raise UnicodeDecodeError("utf-8", raw, raw.index(b"\0"), raw.index(b"\0") + 1, "NUL")
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ExperimentError(f"{p}: not a text file (binary?); expected YAML") from None
+
+
+def parse_yaml_file(path: str | Path, what: str = "experiment") -> Any:
+    """Parse a YAML input file; malformed or oversized YAML is an ExperimentError."""
+    p = Path(path)
+    text = read_text_file(p, what)
+    try:
+        return load_yaml(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        reason = getattr(err, "problem", None) or str(err)
-        raise ExperimentError(f"{p}: malformed YAML{where}: {reason}") from None
+        reason = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ExperimentError(f"{p}: malformed YAML{where}: {str(reason)[:200]}") from None
+    except RecursionError:  # belt and braces: _check_size limits the depth first
+        raise ExperimentError(f"{p}: YAML nested too deeply") from None
+
+
+def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
+    """Parse an experiment (or overlay) file to a plain dict (no validation)."""
+    p = Path(path)
+    data = parse_yaml_file(p, what)
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ExperimentError(f"{p}: the experiment must be a mapping, got {type(data).__name__}")
+        raise ExperimentError(f"{p}: the {what} must be a mapping, got {type(data).__name__}")
     return data
 
 
@@ -468,8 +618,27 @@ def read_with_overlays(path: str | Path, overlays: list[str | Path] | None = Non
     """The experiment file with each ``--overlay`` file merged on top, in order."""
     data = read_raw(path)
     for ov in overlays or []:
-        data = deep_merge(data, read_raw(ov))
+        layer = read_raw(ov, "overlay")
+        data = _drop_switched_kinds(deep_merge(data, layer), layer)
     return data
+
+
+def _drop_switched_kinds(merged: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
+    """Where a layer sets the ``kind`` of a union section, keep only the fields of the new kind
+    (as ``--set`` does): the old kind's fields would otherwise be unknown fields."""
+    for dotted, variants in _UNIONS.items():
+        keys = dotted.split(".")
+        node_l: Any = layer
+        node_m: Any = merged
+        for k in keys:
+            node_l = node_l.get(k) if isinstance(node_l, dict) else None
+            node_m = node_m.get(k) if isinstance(node_m, dict) else None
+        if isinstance(node_l, dict) and isinstance(node_m, dict) and "kind" in node_l:
+            model = variants.get(node_l["kind"])
+            if model is not None:
+                for k in [k for k in node_m if k not in model.model_fields]:
+                    del node_m[k]
+    return merged
 
 
 def load_experiment(
@@ -481,7 +650,24 @@ def load_experiment(
     data = read_with_overlays(path, overlays)
     data = apply_overrides(data, overrides or [], source=str(path))
     source = " + ".join([str(path), *map(str, overlays or [])])
-    return validate(data, source)
+    exp = validate(data, source)
+    if exp.reported and (overlays or overrides):
+        exp = only_if_reported(exp, read_raw(path))
+    return exp
+
+
+def only_if_reported(exp: Experiment, original: dict[str, Any]) -> Experiment:
+    """``exp`` without its ``reported`` values unless it is still the experiment they were
+    published for (the file as written, up to name and description)."""
+
+    def core(d: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in d.items() if k not in {"name", "description", "reported"}}
+
+    try:
+        same = core(validate(original).to_dict()) == core(exp.to_dict())
+    except ExperimentError:
+        same = False
+    return exp if same else exp.model_copy(update={"reported": {}})
 
 
 # ------------------------------------------------------------------------------- --set paths

@@ -14,11 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from fjm_cli.atomic import staged_dir, write_text
+from fjm_cli.closed_loop import N_SIGNALS, SIGNALS
 from fjm_cli.config import Experiment, dump_yaml
 from fjm_cli.metrics import METRIC_KEYS
 from fjm_cli.result import SimResult
-from fjm_cli.simulate import ProgressFn, simulate
-from fjm_cli.trace import write_trace
+from fjm_cli.simulate import ProgressFn, record_rows, simulate
+from fjm_cli.trace import TraceWriter, check_space, estimate_bytes, write_trace
 
 TRACE, METRICS, CONFIG = "trace.h5", "metrics.json", "config.yaml"
 
@@ -34,13 +35,28 @@ def write_run_files(folder: Path, result: SimResult) -> None:
     write_text(folder / CONFIG, dump_yaml(result.experiment))
 
 
+def simulate_to_trace(exp: Experiment, path: Path, progress: ProgressFn | None = None) -> SimResult:
+    """Simulate with the trace streamed into ``path`` (memory bounded whatever the duration);
+    the disk space it may need is checked first."""
+    check_space(path.parent, estimate_bytes(record_rows(exp), N_SIGNALS))
+    writer = TraceWriter(path, SIGNALS)
+    try:
+        result = simulate(exp, progress, sink=writer)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.close(result)
+    return result
+
+
 def run_to_dir(
     exp: Experiment, out: Path, force: bool = False, progress: ProgressFn | None = None
 ) -> SimResult:
     """Simulate and write trace.h5, metrics.json and config.yaml; all or nothing."""
     with staged_dir(out, force) as tmp:
-        result = simulate(exp, progress)
-        write_run_files(tmp, result)
+        result = simulate_to_trace(exp, tmp / TRACE, progress)
+        write_text(tmp / METRICS, json.dumps(result.metrics, indent=2) + "\n")
+        write_text(tmp / CONFIG, dump_yaml(result.experiment))
     return result
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -15,7 +15,14 @@ from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli import uncertainty as unc
 from fjm_cli.closed_loop import DIVERGED, N_SIGNALS, SIGNALS, LoopModel, LoopSystem, state_size
-from fjm_cli.config import Experiment, RBFConfig, SineReference, load_experiment, validate
+from fjm_cli.config import (
+    Experiment,
+    ExperimentError,
+    RBFConfig,
+    SineReference,
+    load_experiment,
+    validate,
+)
 from fjm_cli.controller import Adaptation, Gains
 from fjm_cli.plant import PlantParams
 from fjm_cli.result import SimResult
@@ -85,46 +92,116 @@ def build(exp: Experiment) -> LoopSystem:
     )
 
 
+class RowSink(Protocol):
+    """Receives the recorded rows of a run, block by block, in SIGNALS column order."""
+
+    def append(self, rows: np.ndarray) -> None: ...
+
+
+class _ArraySink:
+    def __init__(self, n_rows: int) -> None:
+        self.rows = np.full((n_rows, N_SIGNALS), np.nan)
+        self.n = 0
+
+    def append(self, rows: np.ndarray) -> None:
+        self.rows[self.n : self.n + rows.shape[0]] = rows
+        self.n += rows.shape[0]
+
+
+MEMORY_BUDGET = 4 << 30  # in-memory traces above this (or a quarter of free RAM) are refused
+
+
+def _available_memory() -> int:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return MEMORY_BUDGET * 4
+
+
+def record_rows(exp: Experiment, record: bool = True) -> int:
+    """Rows of the recorded trace of ``exp``."""
+    n = exp.simulation.n_steps
+    return n // (exp.simulation.record_every if record else n) + 1
+
+
+def check_memory(exp: Experiment, trace_in_memory: bool) -> None:
+    """ExperimentError before allocating when the run would not fit in memory: the per-step
+    random signals (noise, random torques) and, unless streamed, the recorded trace."""
+    s = exp.simulation
+    need = 0
+    if unc.has_held_signals(exp):
+        need += (s.n_steps + 1) * 6 * 8
+    rows = record_rows(exp)
+    if trace_in_memory:
+        need += rows * N_SIGNALS * 8
+    budget = min(MEMORY_BUDGET, _available_memory() // 4)
+    if need > budget:
+        hint = (
+            f"record fewer rows (now {rows}) with a larger simulation.record_every, or use "
+            "fjm run, which streams the trace to disk"
+            if trace_in_memory
+            else "shorten simulation.duration or enlarge simulation.dt"
+        )
+        raise ExperimentError(
+            f"{exp.name}: the run needs {need / 2**30:.2f} GiB of memory, more than the "
+            f"{budget / 2**30:.2f} GiB allowed; {hint}"
+        )
+
+
 def simulate(
     experiment: Experiment | dict[str, Any] | str | Path,
     progress: ProgressFn | None = None,
     record: bool = True,
+    sink: RowSink | None = None,
 ) -> SimResult:
     """Run one closed loop (fixed-step RK4, compiled) and return its result.
 
     With ``record=False`` only the first and last samples are kept (sweeps): the metrics, which
-    are accumulated over every step, are the same.
+    are accumulated over every step, are the same. With a ``sink`` the recorded rows go to it
+    chunk by chunk (memory bounded whatever the duration) and the result holds no signals.
     """
     exp = as_experiment(experiment)
+    check_memory(exp, trace_in_memory=sink is None and record)
     loop = build(exp)
     z = loop.z0.copy()
     s = exp.simulation
     n_steps = s.n_steps
     every = s.record_every if record else n_steps
-    rec = np.full((n_steps // every + 1, N_SIGNALS), np.nan)
+    memory = _ArraySink(n_steps // every + 1) if sink is None else None
+    out_rows: RowSink = memory if memory is not None else sink  # type: ignore[assignment]
+    buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, N_SIGNALS), np.nan)
     acc = mt.new_accumulator()
-    status, k = 0, 0
+    status, k, row0 = 0, 0, 0
     while k < n_steps and status == 0:
         stop = min(n_steps, k + CHUNK_STEPS)
         status, k = loop.run(
-            z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, rec, acc
+            z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, buf, acc, row0=row0
         )
+        rows_end = (k - 1) // every + 1  # rows of the steps observed so far
+        out_rows.append(buf[: rows_end - row0])
+        row0 = rows_end
         if progress is not None:
             progress(k, n_steps)
     if status == DIVERGED:
-        n_rec = (k - 1) // every + 1  # rows observed before the state blew up
         t_end = round(k * s.dt, 12)
         metrics: dict[str, Any] = dict.fromkeys(mt.METRIC_KEYS)
         state = "diverged"
         diverged_at: float | None = t_end
     else:
-        loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, rec, acc)
-        n_rec = n_steps // every + 1
+        loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, buf, acc, row0)
+        if n_steps % every == 0:
+            out_rows.append(buf[:1])
         t_end = round(n_steps * s.dt, 12)
         metrics = mt.finalize(acc)
         state = "ok"
         diverged_at = None
     out = {"status": state, "t_end": t_end, "diverged_at": diverged_at, **metrics}
-    signals = {name: rec[:n_rec, i].copy() for i, (name, _) in enumerate(SIGNALS)}
+    signals: dict[str, np.ndarray] = {}
+    if memory is not None:
+        signals = {name: memory.rows[: memory.n, i].copy() for i, (name, _) in enumerate(SIGNALS)}
     units = dict(SIGNALS)
     return SimResult(exp.name, signals, units, state, t_end, diverged_at, out, exp.to_dict())

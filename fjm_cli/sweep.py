@@ -11,6 +11,7 @@ import csv
 import io
 import itertools
 import json
+import math
 import os
 import traceback
 from collections.abc import Callable, Iterator
@@ -34,7 +35,8 @@ from fjm_cli.config import (
 )
 from fjm_cli.metrics import METRIC_KEYS
 
-RESULTS, SPEC = "results.csv", "sweep.yaml"
+RESULTS, SPEC, LOCK = "results.csv", "sweep.yaml", ".fjm-lock"
+MAX_POINTS = 1_000_000  # a sweep larger than this is refused before anything is expanded
 STATUS_COLUMNS = ("status", "t_end", "diverged_at", *METRIC_KEYS, "error")
 
 
@@ -79,9 +81,12 @@ def _expand_paths(label: str, base: dict[str, Any]) -> tuple[tuple[str, ...], ..
 
 def _number(text: str, spec: str) -> float:
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise SweepError(f"--param {spec!r}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise SweepError(f"--param {spec!r}: {text.strip()!r} is not a finite number")
+    return value
 
 
 def parse_param(spec: str, base: dict[str, Any]) -> Param:
@@ -98,6 +103,8 @@ def parse_param(spec: str, base: dict[str, Any]) -> Param:
         lo, hi = _number(lo_s, spec), _number(hi_s, spec)
         if not lo < hi:
             raise SweepError(f"--param {spec!r}: range needs LO < HI")
+        if not math.isfinite(hi - lo):
+            raise SweepError(f"--param {spec!r}: the range HI - LO overflows")
         return Param(label, paths, low=lo, high=hi)
     if ":" in rhs:
         parts = rhs.split(":")
@@ -110,6 +117,10 @@ def parse_param(spec: str, base: dict[str, Any]) -> Param:
             raise SweepError(f"--param {spec!r}: NUM must be a whole number") from None
         if num < 1:
             raise SweepError(f"--param {spec!r}: NUM must be at least 1")
+        if num > MAX_POINTS:
+            raise SweepError(
+                f"--param {spec!r}: NUM {num} exceeds the limit of {MAX_POINTS} points"
+            )
         values = tuple(float(v) for v in np.linspace(start, stop, num))
         return Param(label, paths, values=values)
     values = []
@@ -162,25 +173,63 @@ def parse_spec(
         raise SweepError(f"--param {bad}: a LO..HI range needs --random N")
     if random is not None and random < 1:
         raise SweepError("--random N needs N >= 1")
+    n = random if random is not None else math.prod(len(p.values) for p in params)
+    if n > MAX_POINTS:
+        raise SweepError(
+            f"the sweep has {n} points, more than the limit of {MAX_POINTS}; sweep fewer values "
+            "or use --random N"
+        )
     return Spec(params, random, seed)
 
 
+class Points:
+    """The points of a spec, by index, without expanding the grid: the product of the grids
+    (the last parameter fastest), or ``random`` draws (uniform in each range, uniform choice in
+    each list) from a generator seeded by ``seed``."""
+
+    def __init__(self, spec: Spec) -> None:
+        self.spec = spec
+        self.sizes = [len(p.values) for p in spec.params]
+        self._random: list[tuple[Any, ...]] | None = None
+
+    def __len__(self) -> int:
+        return self.spec.random if self.spec.random is not None else math.prod(self.sizes)
+
+    def __getitem__(self, i: int) -> tuple[Any, ...]:
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        if self.spec.random is not None:
+            return self._draws()[i]
+        out = []
+        for p, n in zip(reversed(self.spec.params), reversed(self.sizes), strict=True):
+            i, j = divmod(i, n)
+            out.append(p.values[j])
+        return tuple(reversed(out))
+
+    def __iter__(self) -> Iterator[tuple[Any, ...]]:
+        if self.spec.random is not None:
+            return iter(self._draws())
+        return itertools.product(*(p.values for p in self.spec.params))
+
+    def _draws(self) -> list[tuple[Any, ...]]:
+        if self._random is None:
+            rng = np.random.default_rng(self.spec.seed)
+            points = []
+            for _ in range(self.spec.random or 0):
+                point = []
+                for p in self.spec.params:
+                    if p.is_range:
+                        point.append(float(rng.uniform(p.low, p.high)))
+                    else:
+                        point.append(p.values[int(rng.integers(len(p.values)))])
+                points.append(tuple(point))
+            self._random = points
+        return self._random
+
+
 def expand(spec: Spec) -> list[tuple[Any, ...]]:
-    """The points: the product of the grids, or ``random`` draws (uniform in each range,
-    uniform choice in each list) from a generator seeded by ``seed``."""
-    if spec.random is None:
-        return list(itertools.product(*(p.values for p in spec.params)))
-    rng = np.random.default_rng(spec.seed)
-    points = []
-    for _ in range(spec.random):
-        point = []
-        for p in spec.params:
-            if p.is_range:
-                point.append(float(rng.uniform(p.low, p.high)))
-            else:
-                point.append(p.values[int(rng.integers(len(p.values)))])
-        points.append(tuple(point))
-    return points
+    """Every point of ``spec`` as a list (see ``Points`` for the lazy form)."""
+    return list(Points(spec))
 
 
 # ----------------------------------------------------------------------------- one point
@@ -211,12 +260,13 @@ def run_point(
     row: dict[str, Any] = dict.fromkeys(STATUS_COLUMNS)
     try:
         exp = point_experiment(base, spec, values, source)
-        result = simulate(exp, record=trace_dir is not None)
-        row.update(result.metrics)
-        if trace_dir is not None:
-            from fjm_cli.trace import write_trace
+        if trace_dir is None:
+            result = simulate(exp, record=False)
+        else:
+            from fjm_cli.runs import simulate_to_trace
 
-            write_trace(Path(trace_dir) / f"point-{index:05d}.h5", result)
+            result = simulate_to_trace(exp, Path(trace_dir) / f"point-{index:05d}.h5")
+        row.update(result.metrics)
     except ExperimentError as err:
         row.update(status="error", error=str(err).replace("\n", " | "))
     except Exception as err:  # an isolated failure must not take the sweep down
@@ -241,6 +291,7 @@ class SweepFolder:
     base: dict[str, Any]
     source: str
     header: list[str] = field(init=False)
+    dropped: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         self.header = ["point", *(p.label for p in self.spec.params), *STATUS_COLUMNS]
@@ -252,12 +303,38 @@ class SweepFolder:
     def manifest(self) -> dict[str, Any]:
         return {"base": self.base, "source": self.source, "spec": self.spec.to_dict()}
 
-    def prepare(self) -> dict[int, dict[str, str]]:
-        """Create or check the folder; return the finished rows by point index."""
+    def lock(self) -> None:
+        """Take the folder's lock (released when the process ends), or refuse at once."""
+        import fcntl
+
         self.folder.mkdir(parents=True, exist_ok=True)
+        self._lock_fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self._lock_fd)
+            raise SweepError(
+                f"{self.folder}: another fjm sweep is writing into this folder; wait for it "
+                "to finish, or choose another --out"
+            ) from None
+
+    def unlock(self) -> None:
+        fd = getattr(self, "_lock_fd", None)
+        if fd is not None:
+            os.close(fd)
+            self._lock_fd = None
+
+    def prepare(self, points: Points) -> dict[int, dict[str, str]]:
+        """Create or check the folder; return the finished rows by point index that match the
+        spec (``self.dropped`` counts those that did not)."""
+        from fjm_cli.atomic import MANIFEST, check_target, write_manifest
+
+        check_target(self.folder)
         spec_file = self.folder / SPEC
+        if self.folder.exists() and not self.folder.is_dir():
+            raise SweepError(f"{self.folder}: exists and is not a folder")
         if spec_file.exists():
-            old = load_yaml(spec_file.read_text()) or {}
+            old = read_manifest(self.folder)
             mine = self.manifest()
             for key in ("base", "spec"):
                 if json.dumps(old.get(key), sort_keys=True) != json.dumps(
@@ -268,29 +345,81 @@ class SweepFolder:
                         f"{self.folder}: holds a sweep with a different {what}; "
                         "choose another --out (or delete the folder to start over)"
                     )
+            self.lock()
         else:
-            if self.results.exists() or any(self.folder.iterdir()):
+            if self.folder.is_dir() and any(
+                f.name not in {LOCK, MANIFEST} for f in self.folder.iterdir()
+            ):
                 raise SweepError(f"{self.folder}: not empty and not a sweep folder")
+            self.lock()
+            write_manifest(self.folder, "sweep")
             write_text(spec_file, dump_yaml(self.manifest()))
-        return self._load_rows()
+        return self._load_rows(points)
 
-    def _load_rows(self) -> dict[int, dict[str, str]]:
+    def _load_rows(self, points: Points | None = None) -> dict[int, dict[str, str]]:
         if not self.results.exists():
             write_text(self.results, ",".join(self.header) + "\n")
             return {}
         raw = self.results.read_bytes()
         complete = raw[: raw.rfind(b"\n") + 1] if b"\n" in raw else b""
-        if len(complete) != len(raw):  # a kill mid-write: drop the partial line
-            with open(self.results, "r+b") as fh:
-                fh.truncate(len(complete))
-        reader = csv.DictReader(io.StringIO(complete.decode()))
-        if reader.fieldnames != self.header:
+        try:
+            reader = csv.DictReader(io.StringIO(complete.decode()))
+            fieldnames = reader.fieldnames
+            found = list(reader)
+        except (UnicodeDecodeError, csv.Error) as err:
+            raise SweepError(f"{self.results}: not a readable results table ({err})") from None
+        if fieldnames != self.header:
             raise SweepError(f"{self.results}: columns do not match this sweep")
-        rows = {}
-        for row in reader:
-            if row.get("status") in {"ok", "diverged", "error"}:
-                rows[int(row["point"])] = row
+        rows: dict[int, dict[str, str]] = {}
+        for row in found:
+            i = self._valid_index(row, points)
+            if i is not None and i not in rows:
+                rows[i] = row
+        self.dropped = len(found) - len(rows)
+        if self.dropped or len(complete) != len(raw):  # drop partial or foreign rows on disk too
+            self._rewrite(rows)
         return rows
+
+    def _valid_index(self, row: dict[str, Any], points: Points | None) -> int | None:
+        """The row's point index if the row is a complete result of this spec's point."""
+        if None in row or any(v is None for v in row.values()):
+            return None  # too many or too few cells
+        try:
+            i = int(row["point"])
+        except ValueError:
+            return None
+        if points is not None:
+            if not 0 <= i < len(points):
+                return None
+            values = points[i]
+            if any(row[p.label] != _cell(v) for p, v in zip(self.spec.params, values, strict=True)):
+                return None
+        status = row["status"]
+        if status == "ok":
+            needed = ("t_end", *METRIC_KEYS)
+        elif status == "diverged":
+            needed = ("t_end", "diverged_at")
+        elif status == "error":
+            needed = ("error",)
+        else:
+            return None
+        for c in needed:
+            if not row[c]:
+                return None
+            if c != "error":
+                try:
+                    float(row[c])
+                except ValueError:
+                    return None
+        return i
+
+    def _rewrite(self, rows: dict[int, dict[str, str]]) -> None:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.header, lineterminator="\n")
+        w.writeheader()
+        for i in sorted(rows):
+            w.writerow(rows[i])
+        write_text(self.results, buf.getvalue())
 
     def append(self, index: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
         """Append one row with a single write, then fsync: a row is whole or absent."""
@@ -305,15 +434,9 @@ class SweepFolder:
         finally:
             os.close(fd)
 
-    def finalize(self) -> None:
+    def finalize(self, points: Points) -> None:
         """Rewrite results.csv sorted by point (atomically) once every point is done."""
-        rows = self._load_rows()
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=self.header, lineterminator="\n")
-        w.writeheader()
-        for i in sorted(rows):
-            w.writerow(rows[i])
-        write_text(self.results, buf.getvalue())
+        self._rewrite(self._load_rows(points))
 
 
 # ------------------------------------------------------------------------------ execution
@@ -324,12 +447,29 @@ class Progress:
     diverged: int = 0
     errors: int = 0
     skipped: int = 0
+    dropped: int = 0  # rows of results.csv that did not match the spec, recomputed
 
 
-def _warm_up() -> None:
-    """Load the compiled loop in a worker before the first point (numba cache)."""
+def _exit_with_parent(parent: int, period: float = 0.5) -> None:
+    """A worker's watchdog: exit at once when the parent process is gone (killed)."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="fjm-parent-watchdog").start()
+
+
+def _warm_up(parent: int | None = None) -> None:
+    """In a pool worker: exit with the parent, and load the compiled loop (numba cache)."""
     from fjm_cli.simulate import simulate
 
+    if parent is not None:
+        _exit_with_parent(parent)
     simulate({"simulation": {"dt": 1e-3, "duration": 0.01, "steady_state_from": 0.0}})
 
 
@@ -354,43 +494,51 @@ def run_sweep(
     raw = apply_overrides(read_with_overlays(base_path, overlays), overrides or [], source)
     base = validate(raw, source).to_dict()
     spec = parse_spec(specs, base, random, seed)
-    points = expand(spec)
+    if jobs is not None and jobs < 1:
+        raise SweepError(f"--jobs {jobs}: needs at least 1 worker")
+    points = Points(spec)
     sf = SweepFolder(Path(out), spec, base, source)
-    done = sf.prepare()
-    todo = [(i, v) for i, v in enumerate(points) if i not in done]
-    prog = Progress(total=len(points), skipped=len(done), done=len(done))
-    prog.diverged = sum(r["status"] == "diverged" for r in done.values())
-    prog.errors = sum(r["status"] == "error" for r in done.values())
-    trace_dir = str(sf.folder / "traces") if save_traces else None
-    if trace_dir:
-        Path(trace_dir).mkdir(exist_ok=True)
+    try:
+        done = sf.prepare(points)
+        todo = ((i, v) for i, v in enumerate(points) if i not in done)
+        n_todo = len(points) - len(done)
+        prog = Progress(total=len(points), skipped=len(done), done=len(done), dropped=sf.dropped)
+        prog.diverged = sum(r["status"] == "diverged" for r in done.values())
+        prog.errors = sum(r["status"] == "error" for r in done.values())
+        trace_dir = str(sf.folder / "traces") if save_traces else None
+        if trace_dir:
+            Path(trace_dir).mkdir(exist_ok=True)
 
-    def record(i: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
-        sf.append(i, values, row)
-        prog.done += 1
-        prog.diverged += row["status"] == "diverged"
-        prog.errors += row["status"] == "error"
+        def record(i: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
+            sf.append(i, values, row)
+            prog.done += 1
+            prog.diverged += row["status"] == "diverged"
+            prog.errors += row["status"] == "error"
+            if on_progress:
+                on_progress(prog)
+
         if on_progress:
             on_progress(prog)
-
-    if on_progress:
-        on_progress(prog)
-    # one point as a picklable call of (index, values), the same for every executor
-    task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
-    if executor == "dask":
-        _run_dask(todo, task, scheduler, record)
-    elif (jobs or os.cpu_count() or 1) == 1 or len(todo) <= 1:
-        for i, v in todo:
-            record(i, v, task(i, v))
-    else:
-        _run_pool(todo, task, jobs or os.cpu_count() or 1, record)
-    sf.finalize()
-    return sf, prog
+        # one point as a picklable call of (index, values), the same for every executor
+        task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
+        if executor == "dask":
+            _run_dask(todo, task, scheduler, record)
+        elif min(jobs or os.cpu_count() or 1, os.cpu_count() or 1) == 1 or n_todo <= 1:
+            for i, v in todo:
+                record(i, v, task(i, v))
+        else:
+            _run_pool(todo, task, min(jobs or os.cpu_count() or 1, os.cpu_count() or 1), record)
+        sf.finalize(points)
+        return sf, prog
+    finally:
+        sf.unlock()
 
 
 def _run_pool(todo, task, jobs, record) -> None:
     ctx = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_warm_up) as pool:
+    with ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_warm_up, initargs=(os.getpid(),)
+    ) as pool:
         pending: dict[Future, tuple[int, tuple]] = {}
         queue: Iterator[tuple[int, tuple]] = iter(todo)
         try:
@@ -430,9 +578,25 @@ def _run_dask(todo, task, scheduler, record) -> None:
             record(i, v, fut.result())
 
 
+def read_manifest(folder: Path) -> dict[str, Any]:
+    """sweep.yaml of a sweep folder, or a SweepError that says it is unreadable."""
+    from fjm_cli.config import parse_yaml_file
+
+    try:
+        data = parse_yaml_file(folder / SPEC, "sweep manifest")
+    except ExperimentError as err:
+        raise SweepError(f"{err}; the sweep folder is damaged") from None
+    ok = isinstance(data, dict) and isinstance(data.get("spec"), dict)
+    ok = ok and isinstance(data["spec"].get("params"), list)
+    ok = ok and all(isinstance(p, dict) and "path" in p for p in data["spec"]["params"])
+    if not ok:
+        raise SweepError(f"{folder / SPEC}: not a sweep manifest (no spec.params); damaged?")
+    return data
+
+
 def read_results(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The manifest and the rows of a sweep folder, numbers parsed."""
-    manifest = load_yaml((folder / SPEC).read_text())
+    manifest = read_manifest(folder)
     rows = []
     with open(folder / RESULTS, newline="") as fh:
         for row in csv.DictReader(fh):

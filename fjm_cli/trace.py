@@ -11,6 +11,8 @@ Datasets are chunked and gzip-compressed.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import math
 from pathlib import Path
@@ -19,7 +21,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fjm_cli.atomic import atomic_path
+from fjm_cli.atomic import atomic_path, free_bytes, is_disk_full
 from fjm_cli.config import dump_yaml, load_yaml
 from fjm_cli.provenance import stamp
 from fjm_cli.result import SimResult
@@ -27,46 +29,133 @@ from fjm_cli.result import SimResult
 FORMAT = "fjm-trace/1"
 
 
-def _dataset(group: h5py.Group, name: str, data: np.ndarray, units: str) -> h5py.Dataset:
-    n = max(1, data.shape[0])
-    ds = group.create_dataset(
-        name,
-        data=data,
-        chunks=(min(n, 8192),),
-        compression="gzip",
-        compression_opts=4,
-        shuffle=True,
-    )
-    ds.attrs["units"] = units
-    return ds
+class TraceError(ValueError):
+    """A file that is not a readable fjm trace (truncated, corrupt, foreign or incomplete)."""
+
+
+REQUIRED = ("q_l", "dq_l", "q_r", "dq_r", "q_ld", "e1", "tau")  # what every figure needs
+CHUNK_ROWS = 8192
+
+
+def estimate_bytes(n_rows: int, n_signals: int) -> int:
+    """Upper bound of a trace's size on disk: uncompressed samples plus HDF5 overhead."""
+    return 8 * n_rows * (n_signals + 1) + (1 << 20)
+
+
+class TraceWriter:
+    """Streams recorded rows into ``path`` (atomically: a temporary file renamed at the end).
+
+    ``append(rows)`` takes a (n, 1 + n_signals) block in column order (time first), so memory
+    stays bounded whatever the run's length. ``close(result)`` writes the attributes and
+    renames; ``abort()`` removes the temporary file. A disk that fills up raises OSError(ENOSPC).
+    """
+
+    def __init__(self, path: str | Path, columns: tuple[tuple[str, str], ...]) -> None:
+        self.path = Path(path)
+        self.columns = columns
+        self._ctx = atomic_path(self.path)
+        self.tmp = self._ctx.__enter__()
+        self.n = 0
+        try:
+            self.f = h5py.File(self.tmp, "w")
+            opts = dict(
+                dtype="f8",
+                chunks=(CHUNK_ROWS,),
+                compression="gzip",
+                compression_opts=4,
+                shuffle=True,
+            )
+            self.datasets = []
+            time = self.f.create_dataset("time", shape=(0,), maxshape=(None,), **opts)
+            time.attrs["units"] = columns[0][1]
+            time.make_scale("time")
+            sig = self.f.create_group("signals")
+            self.datasets.append(time)
+            for name, units in columns[1:]:
+                ds = sig.create_dataset(name, shape=(0,), maxshape=(None,), **opts)
+                ds.attrs["units"] = units
+                ds.dims[0].attach_scale(time)
+                self.datasets.append(ds)
+        except BaseException as err:
+            self.abort()
+            raise _as_os_error(err, self.path) from None
+
+    def append(self, rows: np.ndarray) -> None:
+        m = rows.shape[0]
+        if m == 0:
+            return
+        try:
+            for j, ds in enumerate(self.datasets):
+                ds.resize((self.n + m,))
+                ds[self.n : self.n + m] = rows[:, j]
+            self.n += m
+        except BaseException as err:
+            self.abort()
+            raise _as_os_error(err, self.path) from None
+
+    def close(self, result: SimResult) -> None:
+        try:
+            f = self.f
+            f.attrs["format"] = FORMAT
+            for k, v in stamp().items():
+                f.attrs[k] = v
+            f.attrs["name"] = result.name
+            f.attrs["status"] = result.status
+            f.attrs["t_end"] = result.t_end
+            f.attrs["diverged_at"] = math.nan if result.diverged_at is None else result.diverged_at
+            f.attrs["experiment_yaml"] = dump_yaml(result.experiment)
+            f.attrs["metrics_json"] = json.dumps(result.metrics)
+            m = f.create_group("metrics")
+            for k, v in result.metrics.items():
+                if isinstance(v, str):
+                    m.attrs[k] = v
+                elif isinstance(v, int | float) or v is None:
+                    m.attrs[k] = math.nan if v is None else float(v)
+            f.close()
+            self.f = None
+            self._ctx.__exit__(None, None, None)
+        except BaseException as err:
+            self.abort()
+            raise _as_os_error(err, self.path) from None
+
+    def abort(self) -> None:
+        f = getattr(self, "f", None)
+        self.f = None
+        if f is not None:
+            with contextlib.suppress(Exception):
+                f.close()
+        with contextlib.suppress(Exception):
+            self._ctx.__exit__(RuntimeError, RuntimeError("aborted"), None)
+
+
+def _as_os_error(err: BaseException, path: Path) -> BaseException:
+    if is_disk_full(err):
+        return OSError(errno.ENOSPC, "no space left on device while writing the trace", str(path))
+    return err
 
 
 def write_trace(path: str | Path, result: SimResult) -> None:
-    """Write ``result`` to ``path`` atomically."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["format"] = FORMAT
-        for k, v in stamp().items():
-            f.attrs[k] = v
-        f.attrs["name"] = result.name
-        f.attrs["status"] = result.status
-        f.attrs["t_end"] = result.t_end
-        f.attrs["diverged_at"] = math.nan if result.diverged_at is None else result.diverged_at
-        f.attrs["experiment_yaml"] = dump_yaml(result.experiment)
-        f.attrs["metrics_json"] = json.dumps(result.metrics)
-        time = _dataset(f, "time", result.time, result.units["time"])
-        time.make_scale("time")
-        sig = f.create_group("signals")
-        for name, data in result.signals.items():
-            if name == "time":
-                continue
-            ds = _dataset(sig, name, data, result.units.get(name, ""))
-            ds.dims[0].attach_scale(time)
-        m = f.create_group("metrics")
-        for k, v in result.metrics.items():
-            if isinstance(v, str):
-                m.attrs[k] = v
-            else:
-                m.attrs[k] = math.nan if v is None else float(v)
+    """Write ``result`` to ``path`` atomically (the in-memory counterpart of TraceWriter)."""
+    names = ["time", *(n for n in result.signals if n != "time")]
+    columns = tuple((n, result.units.get(n, "")) for n in names)
+    need = estimate_bytes(len(result.time), len(names))
+    check_space(Path(path).parent, need)
+    w = TraceWriter(path, columns)
+    w.append(np.column_stack([result.signals[n] for n in names]))
+    w.close(result)
+
+
+def check_space(folder: Path, need: int) -> None:
+    """OSError(ENOSPC) before writing when ``need`` bytes would not fit in ``folder``."""
+    free = free_bytes(folder)
+    if need > free:
+        raise OSError(
+            errno.ENOSPC,
+            f"the trace needs up to {need / 2**20:.1f} MiB but {folder} has "
+            f"{free / 2**20:.1f} MiB free; record fewer rows with a larger "
+            "simulation.record_every",
+            str(folder),
+        )
 
 
 def _str(x: Any) -> str:
@@ -76,13 +165,35 @@ def _str(x: Any) -> str:
 def read_trace(path: str | Path) -> SimResult:
     """Read a trace written by ``write_trace``."""
     path = Path(path)
+    try:
+        return _read(path)
+    except TraceError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as err:
+        reason = str(err).splitlines()[0][:120] if str(err) else type(err).__name__
+        if isinstance(err, PermissionError):
+            raise
+        raise TraceError(f"{path}: not a readable fjm trace ({reason})") from None
+
+
+def _read(path: Path) -> SimResult:
+    if not h5py.is_hdf5(path):
+        raise TraceError(f"{path}: not an HDF5 file (truncated, corrupt or another format)")
     with h5py.File(path, "r") as f:
         if _str(f.attrs.get("format", "")) != FORMAT:
-            raise ValueError(f"{path}: not an fjm trace (format {f.attrs.get('format')!r})")
+            raise TraceError(f"{path}: not an fjm trace (format {f.attrs.get('format')!r})")
+        missing = [n for n in REQUIRED if f"signals/{n}" not in f]
+        if "time" not in f or missing:
+            raise TraceError(f"{path}: incomplete trace, missing {', '.join(missing or ['time'])}")
         signals = {"time": f["time"][()]}
         units = {"time": _str(f["time"].attrs["units"])}
+        n = len(signals["time"])
         for name, ds in f["signals"].items():
             signals[name] = ds[()]
+            if signals[name].shape != (n,):
+                raise TraceError(
+                    f"{path}: signal {name} has shape {signals[name].shape}, not ({n},)"
+                )
             units[name] = _str(ds.attrs["units"])
         metrics = json.loads(_str(f.attrs["metrics_json"]))
         diverged_at = float(f.attrs["diverged_at"])

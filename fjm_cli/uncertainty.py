@@ -123,6 +123,13 @@ def band_limited(n: int, std: float, bandwidth: float, dt: float, seed: int) -> 
     return x
 
 
+def has_held_signals(exp: Experiment) -> bool:
+    """Whether the run draws per-step random signals (noise or random torques)."""
+    unc = exp.uncertainty
+    randoms = [getattr(unc.disturbances, ch) for ch in ("link", "motor")]
+    return unc.noise is not None or any(d is not None and d.random is not None for d in randoms)
+
+
 def held_signals(exp: Experiment) -> np.ndarray:
     """The per-step held values (N + 1, 6), or an empty (0, 6) array when there are none."""
     unc = exp.uncertainty

@@ -40,7 +40,7 @@ def test_run_writes_trace_metrics_and_config(tmp_path, cnn):
     out = tmp_path / "run"
     r = invoke("run", cnn, "--out", out)
     assert r.exit_code == 0, r.output
-    assert {p.name for p in out.iterdir()} == {"trace.h5", "metrics.json", "config.yaml"}
+    assert {p.name for p in out.iterdir()} == {"trace.h5", "metrics.json", "config.yaml", ".fjm.json"}
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "ok" and m["t_end"] == pytest.approx(1.0) and m["itae"] > 0
     resolved = yaml.safe_load((out / "config.yaml").read_text())
@@ -148,8 +148,14 @@ def test_non_empty_output_folder_is_refused_without_force(tmp_path, cnn):
     r = invoke("run", cnn, "--out", out)
     assert r.exit_code == 2 and "not empty" in r.output
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
-    assert invoke("run", cnn, "--out", out, "--force", "-q").exit_code == 0
-    assert not (out / "keep.txt").exists() and (out / "trace.h5").exists()
+    r = invoke("run", cnn, "--out", out, "--force", "-q")  # not fjm's folder: refused
+    assert r.exit_code == 2 and "not a folder fjm wrote" in r.output
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    mine = tmp_path / "mine"
+    assert invoke("run", cnn, "--out", mine, "-q").exit_code == 0
+    (mine / "stale.txt").write_text("fjm's folder, replaced as a whole")
+    assert invoke("run", cnn, "--out", mine, "--force", "-q").exit_code == 0
+    assert not (mine / "stale.txt").exists() and (mine / "trace.h5").exists()
 
 
 def test_compare_writes_table_figures_and_gates_both_ways(tmp_path, cnn, rbf):

@@ -18,7 +18,7 @@ from rich.table import Table
 from fjm_cli.atomic import OutputDirError
 from fjm_cli.config import ExperimentError
 
-EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE = 0, 1, 2, 3
+EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
 
 out_console = Console()
 err_console = Console(stderr=True)
@@ -62,15 +62,45 @@ def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
 EXIT_INTERRUPTED = 130
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: the same clean-up, exit 128 + 15."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def handle_sigterm() -> None:
+    """Treat SIGTERM like Ctrl-C (staging folders removed, sweeps resumable)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def environment_message(err: OSError) -> str:
+    """One line for an OS failure: the file, then the reason."""
+    reason = err.strerror or str(err) or type(err).__name__
+    name = err.filename
+    return f"{name}: {reason}" if name else reason
+
+
 @contextmanager
 def invalid_input_exits(on_interrupt: str = "") -> Iterator[None]:
-    """Turn the core's input errors into a clear message and exit code 2; Ctrl-C into 130."""
+    """Turn the core's input errors into a clear message and exit code 2, failures of the
+    environment (permission, disk full, unreadable file) into exit 4, Ctrl-C into 130 and
+    SIGTERM into 143."""
     try:
         yield
     except (ExperimentError, OutputDirError, ValueError) as err:
         raise fail(str(err)) from None
-    except KeyboardInterrupt:
-        raise fail(f"interrupted{'; ' + on_interrupt if on_interrupt else ''}", 130) from None
+    except OSError as err:
+        raise fail(environment_message(err), EXIT_ENVIRONMENT) from None
+    except KeyboardInterrupt as err:
+        code = 143 if isinstance(err, Terminated) else EXIT_INTERRUPTED
+        what = "terminated" if code == 143 else "interrupted"
+        raise fail(f"{what}{'; ' + on_interrupt if on_interrupt else ''}", code) from None
 
 
 def check_format(fmt: str) -> str:

@@ -55,7 +55,7 @@ def compare(
     Example: fjm compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml --gate itae
     """
     from fjm_cli.atomic import staged_dir
-    from fjm_cli.config import load_experiment
+    from fjm_cli.config import load_experiment, read_raw
     from fjm_cli.metrics import METRIC_KEYS
     from fjm_cli.runs import check_comparable, rows_of, write_comparison
     from fjm_cli.runs import gate as gate_check
@@ -73,10 +73,17 @@ def compare(
     with invalid_input_exits():
         exps = [(str(p), load_experiment(p, set_ or [], overlay)) for p in experiments]
         check_comparable(exps, same_terms=not allow_mismatch)
+        for p, (_, exp) in zip(experiments, exps, strict=True):
+            if read_raw(p).get("reported") and not exp.reported and not quiet:
+                err_console.print(
+                    f"note: {p}: its reported values are not shown, because --overlay or --set "
+                    "changed the experiment they were published for",
+                    highlight=False,
+                )
         if out is None:
             key = hashlib.sha256("".join(e.digest() for _, e in exps).encode()).hexdigest()[:8]
             out = Path("results") / f"compare-{key}"
-        with staged_dir(out, force) as tmp:
+        with staged_dir(out, force, kind="compare") as tmp:
             results = []
             total = sum(e.simulation.n_steps for _, e in exps)
             with LazyProgress("compare") as bar:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from fjm_cli import __version__
+from fjm_cli.cli.common import handle_sigterm
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
@@ -15,7 +16,8 @@ app = typer.Typer(
     name="fjm",
     help="Adaptive neural-network backstepping control of a flexible-joint manipulator: run, "
     "compare, sweep and plot experiments described in YAML files.\n\n"
-    "Exit codes: 0 finished, 1 diverged, 2 invalid input, 3 comparison gate failed.",
+    "Exit codes: 0 finished, 1 diverged, 2 invalid input, 3 comparison gate failed, "
+    "4 the environment failed (permission, disk full, unreadable file).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -36,6 +38,7 @@ def main(
     ),
 ) -> None:
     """fjm: experiment runner for flexible-joint manipulator control."""
+    handle_sigterm()
 
 
 app.command()(run)

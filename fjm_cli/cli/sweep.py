@@ -14,6 +14,8 @@ from fjm_cli.cli.common import (
     OverlayOption,
     QuietOption,
     SetOption,
+    err_console,
+    fail,
     invalid_input_exits,
     out_console,
 )
@@ -66,13 +68,26 @@ def sweep(
     """
     import hashlib
     import json
+    import os
 
     from fjm_cli.config import load_experiment
+    from fjm_cli.metrics import METRIC_KEYS
     from fjm_cli.sweep import run_sweep
     from fjm_cli.sweep_summary import write_summary
 
     if executor not in {"local", "dask"}:
         raise typer.BadParameter("expected local or dask", param_hint="--executor")
+    if metric not in METRIC_KEYS:
+        raise fail(f"--metric {metric!r}: unknown metric; choose from {', '.join(METRIC_KEYS)}")
+    if jobs is not None and jobs < 1:
+        raise fail(f"--jobs {jobs}: needs at least 1 worker")
+    cores = os.cpu_count() or 1
+    if jobs is not None and jobs > cores and executor == "local":
+        err_console.print(
+            f"[yellow]warning:[/] --jobs {jobs} is more than the {cores} cores; using {cores}",
+            highlight=False,
+        )
+        jobs = cores
     resume = "finished points are kept: run the same command again to continue"
     with invalid_input_exits(on_interrupt=resume):
         exp = load_experiment(experiment, set_ or [], overlay)
@@ -99,6 +114,7 @@ def sweep(
                 executor,
                 scheduler,
                 show,
+                overlay,
             )
         summary = write_summary(out, metric)
         written = []
@@ -107,12 +123,19 @@ def sweep(
 
             try:
                 written = sweep_figures(out, out, "png", metric)
-            except ValueError:
-                written = []  # e.g. only categorical parameters: nothing to draw
+            except ValueError as err:  # e.g. only categorical parameters: nothing to draw
+                written = []
+                if not quiet:
+                    err_console.print(f"no figure: {err}", highlight=False)
     if not quiet:
         out_console.print(
             f"{prog.total} points: {prog.total - prog.skipped} computed, {prog.skipped} resumed, "
-            f"{prog.diverged} diverged, {prog.errors} errors",
+            f"{prog.diverged} diverged, {prog.errors} errors"
+            + (
+                f"; {prog.dropped} rows of results.csv did not match the spec and were recomputed"
+                if prog.dropped
+                else ""
+            ),
             highlight=False,
         )
         typer.echo(summary)
