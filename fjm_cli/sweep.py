@@ -313,6 +313,7 @@ class SweepFolder:
             fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(self._lock_fd)
+            self._lock_fd = None
             raise SweepError(
                 f"{self.folder}: another fjm sweep is writing into this folder; wait for it "
                 "to finish, or choose another --out"

@@ -15,6 +15,7 @@ import contextlib
 import errno
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,61 @@ def estimate_bytes(n_rows: int, n_signals: int) -> int:
     return 8 * n_rows * (n_signals + 1) + (1 << 20)
 
 
+class _GuardedFile:
+    """The file object under h5py (its ``fileobj`` driver). The first failed write (disk full)
+    is kept in ``error``, and later writes are discarded while positions stay consistent, so
+    that HDF5 can still close the file: a failed HDF5 close crashes h5py at garbage collection
+    (seen with h5py 3.16, a segmentation fault)."""
+
+    def __init__(self, path: Path) -> None:
+        self.fh = open(path, "w+b")  # noqa: SIM115 (closed by TraceWriter)
+        self.error: OSError | None = None
+        self.pos = 0
+
+    def _guard(self, op, *args):
+        try:
+            return op(*args)
+        except OSError as err:
+            self.error = err
+            return None
+
+    def write(self, data: bytes) -> int:
+        if self.error is None:
+            self.fh.seek(self.pos)
+            if self._guard(self.fh.write, data) is not None:
+                self.pos = self.fh.tell()
+                return len(data)
+        self.pos += len(data)
+        return len(data)
+
+    def read(self, n: int = -1) -> bytes:
+        self.fh.seek(self.pos)
+        data = self.fh.read(n)
+        self.pos += len(data)
+        return data
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        end = max(self.pos, os.fstat(self.fh.fileno()).st_size)
+        self.pos = {0: offset, 1: self.pos + offset, 2: end + offset}[whence]
+        return self.pos
+
+    def tell(self) -> int:
+        return self.pos
+
+    def truncate(self, size: int | None = None) -> int:
+        if self.error is None:
+            self._guard(self.fh.truncate, size)
+        return self.pos if size is None else size
+
+    def flush(self) -> None:
+        if self.error is None:
+            self._guard(self.fh.flush)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.fh.close()
+
+
 class TraceWriter:
     """Streams recorded rows into ``path`` (atomically: a temporary file renamed at the end).
 
@@ -56,8 +112,9 @@ class TraceWriter:
         self._ctx = atomic_path(self.path)
         self.tmp = self._ctx.__enter__()
         self.n = 0
+        self.file = _GuardedFile(self.tmp)
         try:
-            self.f = h5py.File(self.tmp, "w")
+            self.f = h5py.File(self.file, "w")
             opts = dict(
                 dtype="f8",
                 chunks=(CHUNK_ROWS,),
@@ -89,6 +146,7 @@ class TraceWriter:
                 ds.resize((self.n + m,))
                 ds[self.n : self.n + m] = rows[:, j]
             self.n += m
+            self._check()
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
@@ -113,17 +171,27 @@ class TraceWriter:
                     m.attrs[k] = math.nan if v is None else float(v)
             f.close()
             self.f = None
+            self._check()
+            os.fsync(self.file.fh.fileno())
+            self.file.close()
             self._ctx.__exit__(None, None, None)
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
 
+    def _check(self) -> None:
+        if self.file.error is not None:
+            raise self.file.error
+
     def abort(self) -> None:
         f = getattr(self, "f", None)
         self.f = None
+        self.datasets = []
         if f is not None:
             with contextlib.suppress(Exception):
                 f.close()
+        if getattr(self, "file", None) is not None:
+            self.file.close()
         with contextlib.suppress(Exception):
             self._ctx.__exit__(RuntimeError, RuntimeError("aborted"), None)
 

@@ -40,7 +40,12 @@ def test_run_writes_trace_metrics_and_config(tmp_path, cnn):
     out = tmp_path / "run"
     r = invoke("run", cnn, "--out", out)
     assert r.exit_code == 0, r.output
-    assert {p.name for p in out.iterdir()} == {"trace.h5", "metrics.json", "config.yaml", ".fjm.json"}
+    assert {p.name for p in out.iterdir()} == {
+        "trace.h5",
+        "metrics.json",
+        "config.yaml",
+        ".fjm.json",
+    }
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "ok" and m["t_end"] == pytest.approx(1.0) and m["itae"] > 0
     resolved = yaml.safe_load((out / "config.yaml").read_text())

@@ -21,7 +21,7 @@ from fjm_cli.config import ExperimentError
 EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
 
 out_console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 SetOption = Annotated[
     list[str] | None,

@@ -59,7 +59,7 @@ def compare(
     from fjm_cli.metrics import METRIC_KEYS
     from fjm_cli.runs import check_comparable, rows_of, write_comparison
     from fjm_cli.runs import gate as gate_check
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulate import check_memory, simulate
 
     fmt = check_format(fmt)
     if len(experiments) < 2:
@@ -73,6 +73,8 @@ def compare(
     with invalid_input_exits():
         exps = [(str(p), load_experiment(p, set_ or [], overlay)) for p in experiments]
         check_comparable(exps, same_terms=not allow_mismatch)
+        for _, exp in exps:  # every run of a comparison is held in memory for the figures
+            check_memory(exp, trace_in_memory=True)
         for p, (_, exp) in zip(experiments, exps, strict=True):
             if read_raw(p).get("reported") and not exp.reported and not quiet:
                 err_console.print(
