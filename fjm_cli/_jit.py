@@ -5,7 +5,42 @@ as divergence. No fast-math: results keep strict IEEE semantics (no FMA contract
 would make the low digits depend on the processor).
 """
 
+import hashlib
+import os
+import warnings
+from pathlib import Path
+
+import numba
 from numba import njit
+from numba.core.errors import NumbaIRAssumptionWarning
+
+# numba's cache checks only the file that defines a function, so a loop cached from an old
+# version of a module it calls would run stale code. Key the cache on every core source: the
+# cache lives in a folder named by a hash of them (FJM_CACHE_DIR, else NUMBA_CACHE_DIR, else
+# ~/.cache/fjm), so any edit of a core file compiles afresh. tests/test_jit.py checks the list.
+CORE_MODULES = (
+    "_jit", "approximators", "closed_loop", "controller", "controllers", "integrator",
+    "metrics", "plant", "reference", "uncertainty",
+)  # fmt: skip
+
+
+def core_digest() -> str:
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256(numba.__version__.encode())
+    for name in CORE_MODULES:
+        h.update(name.encode() + b"\0" + (here / f"{name}.py").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("FJM_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+    root = Path(base) if base else Path.home() / ".cache" / "fjm"
+    return root / f"numba-{core_digest()}"
+
+
+numba.config.CACHE_DIR = str(cache_dir())
+# inlining the controller into the loop trips a pedantic SSA check; the code is correct
+warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 jit = njit(cache=True, error_model="numpy")
 

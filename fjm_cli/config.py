@@ -225,12 +225,19 @@ class ChebyshevConfig(_Model):
 
 
 class RBFConfig(_Model):
-    """Gaussian RBF network h_j = exp(-||x - c_j||^2 / (2 b^2)), input the state x."""
+    """Gaussian RBF network h_j = exp(-||x - c_j||^2 / (2 b^2)), input the state x (for
+    model-neural: the scaled inputs tanh(x_i / s_i))."""
 
     kind: Literal["rbf"] = Field(description="rbf")
     nodes: Annotated[int, Field(ge=1, le=1000)] = Field(5, description="number of nodes")
-    centers: Finite | list[Annotated[list[Finite], Field(min_length=4, max_length=4)]] = Field(
-        0.0, description="one value for every coordinate of every centre, or a nodes x 4 list"
+    centers: (
+        Finite
+        | Literal["spread"]
+        | list[Annotated[list[Finite], Field(min_length=4, max_length=4)]]
+    ) = Field(
+        0.0,
+        description="one value for every coordinate of every centre, spread (evenly from -1 "
+        "to 1, every coordinate alike), or a nodes x 4 list",
     )
     width: Positive = Field(1.5, description="b, the Gaussian width")
 
@@ -273,15 +280,103 @@ def _default_kind(data: Any, key: str, kind: str) -> Any:
     return data
 
 
-class ControllerConfig(_Model):
+class _WithApproximator(_Model):
     @model_validator(mode="before")
     @classmethod
     def _approximator_kind(cls, data: Any) -> Any:
         return _default_kind(data, "approximator", "chebyshev")
 
+
+class NeuralController(_WithApproximator):
+    """The paper's adaptive backstepping with CNN or RBF networks, eq. (6)-(39)."""
+
+    kind: Literal["neural"] = Field("neural", description="neural (the default): the paper's")
     gains: GainsConfig = Field(default_factory=GainsConfig)
     approximator: Approximator = Field(default_factory=ChebyshevConfig)
     adaptation: AdaptationConfig = Field(default_factory=AdaptationConfig)
+
+
+ControllerConfig = NeuralController  # the name of earlier versions
+
+
+class ExactController(_Model):
+    """The paper's four steps with the true E1, Delta2, E2bar and alpha of the plant section
+    (it does not see uncertainty:); de/dt = A e exactly (eq. 20, 27)."""
+
+    kind: Literal["exact"] = Field(description="exact")
+    gains: GainsConfig = Field(default_factory=GainsConfig)
+
+
+class PDController(_Model):
+    """Flatness feed-forward plus motor PD: theta_d = q_ld + (D q_ld'' + m g l sin q_ld)/k,
+    tau = J theta_d'' - k (q_ld - theta_d) + kp (theta_d - q_r) + kd (theta_d' - dq_r)."""
+
+    kind: Literal["pd"] = Field(description="pd")
+    kp: Positive = Field(20.0, description="motor position gain [N m/rad]")
+    kd: Positive = Field(2.0, description="motor velocity gain [N m s/rad]")
+
+
+class ModelNeuralAdaptation(_Model):
+    """dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W), e = e2 (link) or e4 (motor)."""
+
+    gamma: Annotated[list[Positive], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: [250.0, 250.0],
+        description="Gamma of the link-side and the motor-side network",
+    )
+    sigma: NonNegative = Field(0.2, description="sigma-modification")
+
+
+class AdaptiveInertia(_Model):
+    """tau = J_hat v - k (x1 - x3), dJ_hat/dt = -gain e4 v, projected onto [lower, upper]."""
+
+    gain: Positive = Field(1.0, description="adaptation gain")
+    initial: Positive | None = Field(None, description="J_hat(0) [kg m^2]; null means 2 J")
+    lower: Positive = Field(0.05, description="lower bound of J_hat [kg m^2]")
+    upper: Positive = Field(1.0, description="upper bound of J_hat [kg m^2]")
+
+    @model_validator(mode="after")
+    def _bounds(self) -> AdaptiveInertia:
+        if not self.lower < self.upper:
+            raise ValueError(f"lower ({self.lower}) must be below upper ({self.upper})")
+        if self.initial is not None and not self.lower <= self.initial <= self.upper:
+            raise ValueError(f"initial ({self.initial}) must lie in [lower, upper]")
+        return self
+
+
+class ModelNeuralController(_WithApproximator):
+    """Nominal-model backstepping with filtered neural residuals (README, model-neural)."""
+
+    kind: Literal["model-neural"] = Field(description="model-neural")
+    gains: GainsConfig = Field(default_factory=GainsConfig)
+    approximator: Approximator = Field(default_factory=ChebyshevConfig)
+    input_scales: Annotated[list[Positive], Field(min_length=4, max_length=4)] = Field(
+        default_factory=lambda: [0.5, 0.5, 0.5, 2.0],
+        description="s_i: the networks take tanh(x_i / s_i) [rad, rad/s, rad, rad/s]",
+    )
+    adaptation: ModelNeuralAdaptation = Field(default_factory=ModelNeuralAdaptation)
+    filter_time: Positive = Field(0.01, description="time constant of the residual filters [s]")
+    adaptive_inertia: AdaptiveInertia | None = Field(
+        None, description="adapt the motor inertia (null: use the plant section's J)"
+    )
+
+
+class NoController(_Model):
+    """tau = 0: the free response."""
+
+    kind: Literal["none"] = Field(description="none")
+
+
+Controller = Annotated[
+    NeuralController | ExactController | PDController | ModelNeuralController | NoController,
+    Field(discriminator="kind"),
+]
+CONTROLLER_KINDS = {
+    "neural": NeuralController,
+    "exact": ExactController,
+    "pd": PDController,
+    "model-neural": ModelNeuralController,
+    "none": NoController,
+}
 
 
 class SimulationConfig(_Model):
@@ -426,7 +521,15 @@ class Uncertainty(_Model):
 
 
 MetricName = Literal[
-    "itae", "iae", "ise", "rmse", "max_abs_error", "max_ss_error", "control_energy", "max_abs_tau"
+    "itae",
+    "iae",
+    "ise",
+    "rmse",
+    "max_abs_error",
+    "max_ss_error",
+    "control_energy",
+    "max_abs_tau",
+    "tau_variation",
 ]
 
 
@@ -439,7 +542,7 @@ class Experiment(_Model):
     description: str = Field("", description="free text")
     plant: PlantConfig = Field(default_factory=PlantConfig)
     reference: Reference = Field(default_factory=SineReference)
-    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    controller: Controller = Field(default_factory=NeuralController)
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
     uncertainty: Uncertainty = Field(default_factory=Uncertainty)
     reported: dict[MetricName, Finite] = Field(
@@ -450,7 +553,7 @@ class Experiment(_Model):
     @model_validator(mode="before")
     @classmethod
     def _reference_kind(cls, data: Any) -> Any:
-        return _default_kind(data, "reference", "sine")
+        return _default_kind(_default_kind(data, "reference", "sine"), "controller", "neural")
 
     @model_validator(mode="after")
     def _uncertainty_within_run(self) -> Experiment:
@@ -508,7 +611,7 @@ def _loc(loc: tuple[Any, ...]) -> str:
     for p in loc:
         if isinstance(p, int):
             parts.append(f"[{p}]")
-        elif p in {"sine", "multisine", "chebyshev", "rbf"} and parts:
+        elif p in {"sine", "multisine", "chebyshev", "rbf", *CONTROLLER_KINDS} and parts:
             continue  # discriminator tags pydantic inserts into the path
         elif str(p).startswith(("list[", "float", "function-")):
             continue
@@ -673,6 +776,7 @@ def only_if_reported(exp: Experiment, original: dict[str, Any]) -> Experiment:
 # ------------------------------------------------------------------------------- --set paths
 _UNIONS: dict[str, dict[str, type[BaseModel]]] = {
     "reference": {"sine": SineReference, "multisine": MultisineReference},
+    "controller": CONTROLLER_KINDS,
     "controller.approximator": {"chebyshev": ChebyshevConfig, "rbf": RBFConfig},
 }
 

@@ -1,6 +1,8 @@
 """Tracking metrics of DESIGN.md, accumulated step by step over every integration step.
 
 Integrals use the trapezoidal rule on the step grid (second order in dt); e = e1 = q_l - q_ld.
+``tau_variation`` is the total variation of the applied torque per second: the sum over every
+step of |tau(k+1) - tau(k)|, divided by the duration [N m/s].
 """
 
 from __future__ import annotations
@@ -12,8 +14,8 @@ import numpy as np
 from fjm_cli._jit import jit
 
 # accumulator layout
-ITAE, IAE, ISE, ENERGY, MAX_E, MAX_SS, MAX_TAU, T_PREV, E_PREV, TAU_PREV, COUNT = range(11)
-N_ACC = 11
+ITAE, IAE, ISE, ENERGY, MAX_E, MAX_SS, MAX_TAU, T_PREV, E_PREV, TAU_PREV, COUNT, TV = range(12)
+N_ACC = 12
 
 METRIC_KEYS = (
     "itae",
@@ -24,6 +26,7 @@ METRIC_KEYS = (
     "max_ss_error",
     "control_energy",
     "max_abs_tau",
+    "tau_variation",
 )
 METRIC_UNITS = {
     "itae": "rad s^2",
@@ -34,6 +37,7 @@ METRIC_UNITS = {
     "max_ss_error": "rad",
     "control_energy": "N^2 m^2 s",
     "max_abs_tau": "N m",
+    "tau_variation": "N m/s",
 }
 
 
@@ -54,6 +58,7 @@ def accumulate(acc: np.ndarray, t: float, e: float, tau: float, ss_from: float) 
         acc[IAE] += 0.5 * h * (ae0 + ae)
         acc[ISE] += 0.5 * h * (acc[E_PREV] ** 2 + e * e)
         acc[ENERGY] += 0.5 * h * (acc[TAU_PREV] ** 2 + tau * tau)
+        acc[TV] += abs(tau - acc[TAU_PREV])  # total variation: chattering
     acc[MAX_E] = max(acc[MAX_E], ae)
     if t >= ss_from:
         acc[MAX_SS] = max(acc[MAX_SS], ae)
@@ -74,6 +79,7 @@ def finalize(acc: np.ndarray, t0: float = 0.0) -> dict[str, float | None]:
         "max_ss_error": float(acc[MAX_SS]) if acc[MAX_SS] >= 0 else None,
         "control_energy": float(acc[ENERGY]),
         "max_abs_tau": float(acc[MAX_TAU]),
+        "tau_variation": float(acc[TV] / duration) if duration > 0 else None,
     }
 
 

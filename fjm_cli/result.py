@@ -34,4 +34,28 @@ class SimResult:
 
     @property
     def network(self) -> str:
-        return str(self.experiment.get("controller", {}).get("approximator", {}).get("kind", "?"))
+        """The controller as tables name it: the network of the paper's controller
+        (chebyshev, rbf), model-chebyshev or model-rbf, or the kind (exact, pd, none)."""
+        return controller_label(self.experiment)
+
+    def __repr__(self) -> str:
+        keys = ("itae", "max_ss_error", "tau_variation")
+        shown = ", ".join(
+            f"{k}={self.metrics[k]:.4g}" for k in keys if self.metrics.get(k) is not None
+        )
+        return (
+            f"SimResult({self.name!r}, {self.network}, status={self.status!r}, "
+            f"t_end={self.t_end}, {len(self.time) if 'time' in self.signals else 0} samples"
+            f"{', ' + shown if shown else ''})"
+        )
+
+
+def controller_label(experiment: dict[str, Any]) -> str:
+    c = experiment.get("controller", {}) or {}
+    kind = c.get("kind", "neural")
+    net = (c.get("approximator") or {}).get("kind", "chebyshev")
+    if kind == "neural":
+        return str(net)
+    if kind == "model-neural":
+        return f"model-{net}"
+    return str(kind)

@@ -14,11 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from fjm_cli.atomic import staged_dir, write_text
-from fjm_cli.closed_loop import N_SIGNALS, SIGNALS
 from fjm_cli.config import Experiment, dump_yaml
 from fjm_cli.metrics import METRIC_KEYS
 from fjm_cli.result import SimResult
-from fjm_cli.simulate import ProgressFn, record_rows, simulate
+from fjm_cli.simulate import ProgressFn, n_signals, record_rows, simulate
 from fjm_cli.trace import TraceWriter, check_space, estimate_bytes, write_trace
 
 TRACE, METRICS, CONFIG = "trace.h5", "metrics.json", "config.yaml"
@@ -38,8 +37,8 @@ def write_run_files(folder: Path, result: SimResult) -> None:
 def simulate_to_trace(exp: Experiment, path: Path, progress: ProgressFn | None = None) -> SimResult:
     """Simulate with the trace streamed into ``path`` (memory bounded whatever the duration);
     the disk space it may need is checked first."""
-    check_space(path.parent, estimate_bytes(record_rows(exp), N_SIGNALS))
-    writer = TraceWriter(path, SIGNALS)
+    check_space(path.parent, estimate_bytes(record_rows(exp), n_signals(exp)))
+    writer = TraceWriter(path)
     try:
         result = simulate(exp, progress, sink=writer)
     except BaseException:

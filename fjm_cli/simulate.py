@@ -6,18 +6,24 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from fjm_cli import approximators as ap
+from fjm_cli import controllers as ctl
 from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli import uncertainty as unc
-from fjm_cli.closed_loop import DIVERGED, N_SIGNALS, SIGNALS, LoopModel, LoopSystem, state_size
+from fjm_cli.closed_loop import DIVERGED, LoopModel, LoopSystem, signals_of
 from fjm_cli.config import (
+    ChebyshevConfig,
+    ExactController,
     Experiment,
     ExperimentError,
+    ModelNeuralController,
+    NeuralController,
+    PDController,
     RBFConfig,
     SineReference,
     load_experiment,
@@ -39,8 +45,66 @@ def as_experiment(experiment: Experiment | dict[str, Any] | str | Path) -> Exper
     return load_experiment(experiment)
 
 
+def _network(a: ChebyshevConfig | RBFConfig) -> ap.Network:
+    if isinstance(a, RBFConfig):
+        if a.centers == "spread":
+            line = np.linspace(-1.0, 1.0, a.nodes) if a.nodes > 1 else np.zeros(1)
+            centers = np.repeat(line[:, None], ap.N_INPUTS, axis=1)
+        else:
+            centers = np.asarray(a.centers, dtype=np.float64)
+            if centers.ndim == 0:
+                centers = np.full((a.nodes, ap.N_INPUTS), float(centers))
+        return ap.rbf(centers, a.width)
+    return ap.chebyshev(a.order)
+
+
+def _gains(g) -> Gains:
+    return Gains(g.k1, g.k2, g.k3, g.k4)
+
+
+def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, np.ndarray]:
+    """The controller part of an experiment (``fjm_cli.controllers``) and its initial state."""
+    c = exp.controller
+    if isinstance(c, NeuralController):
+        net = _network(c.approximator)
+        nb = ap.n_basis(net)
+        ad = c.adaptation
+        floor = 1.0 / ad.eta if ad.floor_rate is None else ad.floor_rate
+        g1, g2, g3 = ad.gamma
+        adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
+        ctrl = ctl.NeuralCtl(
+            _gains(c.gains), adapt, net.kind, net.order, net.width, nb, net.centers,
+            np.zeros(nb), np.zeros((nb, ap.N_INPUTS)),
+        )  # fmt: skip
+        z0 = np.zeros(3 * nb + 1)
+        z0[-1] = ad.alpha_init
+        return ctrl, z0
+    if isinstance(c, ModelNeuralController):
+        net = _network(c.approximator)
+        nb = ap.n_basis(net)
+        D, J, k = plant.link_inertia, plant.motor_inertia, plant.stiffness
+        mgl = plant.mass * plant.gravity * plant.com_distance
+        ai = c.adaptive_inertia
+        g1, g2 = c.adaptation.gamma
+        ctrl = ctl.ModelNeuralCtl(
+            _gains(c.gains), k / D, mgl / D, k, J, net.kind, net.order, net.width, nb,
+            net.centers, np.asarray(c.input_scales, dtype=np.float64), g1, g2,
+            c.adaptation.sigma, c.filter_time, ai is not None, ai.gain if ai else 0.0,
+            ai.lower if ai else 0.0, ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS),
+            np.zeros(nb),
+        )  # fmt: skip
+        z0 = np.zeros(2 * nb + 4)
+        z0[-1] = (ai.initial or 2.0 * J) if ai else J
+        return ctrl, z0
+    if isinstance(c, ExactController):
+        return ctl.ExactCtl(_gains(c.gains), plant), np.zeros(0)
+    if isinstance(c, PDController):
+        return ctl.PDCtl(c.kp, c.kd, plant), np.zeros(0)
+    return ctl.NoCtl(), np.zeros(0)
+
+
 def build(exp: Experiment) -> LoopSystem:
-    """The core closed loop of an experiment, with z(0): plant x(0), zero weights, alpha_hat(0)."""
+    """The core closed loop of an experiment, with z(0) = [plant x(0), controller states]."""
     p = exp.plant
     plant = PlantParams(
         p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.gravity, p.stiffness
@@ -56,34 +120,15 @@ def build(exp: Experiment) -> LoopSystem:
             [t.phase for t in terms],
             r.offset,
         )
-    c = exp.controller
-    gains = Gains(c.gains.k1, c.gains.k2, c.gains.k3, c.gains.k4)
-    a = c.approximator
-    if isinstance(a, RBFConfig):
-        centers = np.asarray(a.centers, dtype=np.float64)
-        if centers.ndim == 0:
-            centers = np.full((a.nodes, ap.N_INPUTS), float(centers))
-        net = ap.rbf(centers, a.width)
-    else:
-        net = ap.chebyshev(a.order)
-    ad = c.adaptation
-    floor = 1.0 / ad.eta if ad.floor_rate is None else ad.floor_rate
-    g1, g2, g3 = ad.gamma
-    adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
-    nb = ap.n_basis(net)
+    ctrl, zc = build_controller(exp, plant)
     act = exp.uncertainty.actuator
     max_torque = act.max_torque if act and act.max_torque else np.inf
     max_rate = act.max_rate if act and act.max_rate else np.inf
-    model = LoopModel(
-        plant, gains, adapt, net.kind, net.order, net.width, nb, ref.kind, ref.offset,
-        max_torque, max_rate,
-    )  # fmt: skip
-    z0 = np.zeros(state_size(nb))
-    z0[:4] = p.initial_state
-    z0[-1] = ad.alpha_init
+    model = LoopModel(plant, ref.kind, ref.offset, max_torque, max_rate)
+    z0 = np.concatenate([np.asarray(p.initial_state, dtype=np.float64), zc])
     return LoopSystem(
         model,
-        net,
+        ctrl,
         ref,
         z0,
         unc.param_terms(exp.uncertainty.parameters),
@@ -93,14 +138,15 @@ def build(exp: Experiment) -> LoopSystem:
 
 
 class RowSink(Protocol):
-    """Receives the recorded rows of a run, block by block, in SIGNALS column order."""
+    """Receives the recorded rows of a run, block by block: ``start(columns)`` once with the
+    (name, unit) of every column (optional), then ``append(rows)``."""
 
     def append(self, rows: np.ndarray) -> None: ...
 
 
 class _ArraySink:
-    def __init__(self, n_rows: int) -> None:
-        self.rows = np.full((n_rows, N_SIGNALS), np.nan)
+    def __init__(self, n_rows: int, n_cols: int) -> None:
+        self.rows = np.full((n_rows, n_cols), np.nan)
         self.n = 0
 
     def append(self, rows: np.ndarray) -> None:
@@ -122,6 +168,13 @@ def _available_memory() -> int:
     return MEMORY_BUDGET * 4
 
 
+def n_signals(exp: Experiment) -> int:
+    """Columns of the record buffer of ``exp`` (an upper bound without building the loop)."""
+    from fjm_cli.closed_loop import N_COMMON
+
+    return N_COMMON + max(len(s) for s in (ctl.NEURAL_SIGNALS, ctl.MODEL_NEURAL_SIGNALS))
+
+
 def record_rows(exp: Experiment, record: bool = True) -> int:
     """Rows of the recorded trace of ``exp``."""
     n = exp.simulation.n_steps
@@ -137,7 +190,7 @@ def check_memory(exp: Experiment, trace_in_memory: bool) -> None:
         need += (s.n_steps + 1) * 6 * 8
     rows = record_rows(exp)
     if trace_in_memory:
-        need += rows * N_SIGNALS * 8
+        need += rows * n_signals(exp) * 8
     budget = min(MEMORY_BUDGET, _available_memory() // 4)
     if need > budget:
         hint = (
@@ -171,9 +224,12 @@ def simulate(
     s = exp.simulation
     n_steps = s.n_steps
     every = s.record_every if record else n_steps
-    memory = _ArraySink(n_steps // every + 1) if sink is None else None
+    columns = signals_of(loop.ctrl)
+    memory = _ArraySink(n_steps // every + 1, len(columns)) if sink is None else None
     out_rows: RowSink = memory if memory is not None else sink  # type: ignore[assignment]
-    buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, N_SIGNALS), np.nan)
+    if sink is not None and hasattr(sink, "start"):
+        sink.start(columns)
+    buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, len(columns)), np.nan)
     acc = mt.new_accumulator()
     status, k, row0 = 0, 0, 0
     while k < n_steps and status == 0:
@@ -202,6 +258,6 @@ def simulate(
     out = {"status": state, "t_end": t_end, "diverged_at": diverged_at, **metrics}
     signals: dict[str, np.ndarray] = {}
     if memory is not None:
-        signals = {name: memory.rows[: memory.n, i].copy() for i, (name, _) in enumerate(SIGNALS)}
-    units = dict(SIGNALS)
+        signals = {name: memory.rows[: memory.n, i].copy() for i, (name, _) in enumerate(columns)}
+    units = dict(columns)
     return SimResult(exp.name, signals, units, state, t_end, diverged_at, out, exp.to_dict())

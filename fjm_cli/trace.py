@@ -106,15 +106,25 @@ class TraceWriter:
     renames; ``abort()`` removes the temporary file. A disk that fills up raises OSError(ENOSPC).
     """
 
-    def __init__(self, path: str | Path, columns: tuple[tuple[str, str], ...]) -> None:
+    def __init__(self, path: str | Path, columns: tuple[tuple[str, str], ...] = ()) -> None:
         self.path = Path(path)
-        self.columns = columns
         self._ctx = atomic_path(self.path)
         self.tmp = self._ctx.__enter__()
         self.n = 0
+        self.datasets: list[h5py.Dataset] = []
         self.file = _GuardedFile(self.tmp)
         try:
             self.f = h5py.File(self.file, "w")
+        except BaseException as err:
+            self.abort()
+            raise _as_os_error(err, self.path) from None
+        if columns:
+            self.start(columns)
+
+    def start(self, columns: tuple[tuple[str, str], ...]) -> None:
+        """Create the datasets: (name, unit) per column, time first."""
+        self.columns = columns
+        try:
             opts = dict(
                 dtype="f8",
                 chunks=(CHUNK_ROWS,),

@@ -9,7 +9,6 @@ from scipy.integrate import solve_ivp
 from fjm_cli import closed_loop as cl
 from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
-from fjm_cli.closed_loop import N_SIGNALS
 from fjm_cli.config import validate
 from fjm_cli.integrator import rk4_step
 from fjm_cli.simulate import build, simulate
@@ -19,7 +18,7 @@ def _run_loop(exp: dict, duration: float, dt: float) -> np.ndarray:
     loop = build(validate(short(exp, duration, dt=dt)))
     z = loop.z0.copy()
     n = round(duration / dt)
-    rec = np.zeros((n + 1, N_SIGNALS))
+    rec = np.zeros((n + 1, len(loop.signals)))
     status, k = loop.run(z, 0, n, dt, n, duration, 1e6, rec, mt.new_accumulator())
     assert (status, k) == (0, n)
     return z
@@ -186,7 +185,7 @@ def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
     for fn in (cl.run_steps, run_steps_with_nrt):
         loop = build(exp)
         z = loop.z0.copy()
-        rec = np.full((s.n_steps // 7 + 1, N_SIGNALS), np.nan)
+        rec = np.full((s.n_steps // 7 + 1, len(loop.signals)), np.nan)
         acc = mt.new_accumulator()
         status = loop.run(
             z, 0, s.n_steps, s.dt, 7, s.steady_state_from, s.divergence_bound, rec, acc, steps=fn
