@@ -170,7 +170,7 @@ def record_row(
     )  # fmt: skip
     for j in range(len(vals)):
         rec[i, j] = vals[j]
-    ctl.record(c, z, dz, xm, r, p, out[0], out[3], rec, i, len(vals))
+    ctl.record(c, z, dz, xm, r, p, out[0], out[2], out[3], rec, i, len(vals))
 
 
 @jit_inline

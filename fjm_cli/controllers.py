@@ -6,7 +6,7 @@ and two functions, dispatched at compile time on the NamedTuple's class (numba `
 - ``control(c, z, xm, r, dz) -> tau_cmd``: the commanded torque from the measured state ``xm``
   and the reference derivatives ``r``; writes the rate of the controller's own states
   ``z[4:4 + n]`` into ``dz[4:4 + n]``.
-- ``record(c, z, dz, xm, r, p, tau, d_motor, rec, row, col)``: the controller's signals
+- ``record(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)``: the controller's signals
   (``signals(c)``, in order) into ``rec[row, col:]``; ``p`` holds the true plant parameters.
 
 The loop (``fjm_cli.closed_loop``) is written once; each kind compiles its own specialisation
@@ -216,7 +216,7 @@ def lumped_unknowns(c: NeuralCtl, z, dz, p: PlantParams, xm) -> tuple[float, flo
 
 
 @jit
-def neural_record(c: NeuralCtl, z, dz, xm, r, p, tau, d_motor, rec, row, col) -> None:
+def neural_record(c: NeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) -> None:
     nb = c.nb
     basis(xm, c.net_kind, c.order, c.centers, c.width, c.phi)
     E1_hat = _dot(z, 4, c.phi)
@@ -279,7 +279,7 @@ def exact_control(c: ExactCtl, z, xm, r, dz) -> float:
 
 
 @jit
-def exact_record(c: ExactCtl, z, dz, xm, r, p, tau, d_motor, rec, row, col) -> None:
+def exact_record(c: ExactCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) -> None:
     out = exact_law(c, xm, r)
     for j in range(6):
         rec[row, col + j] = out[1 + j]
@@ -309,7 +309,7 @@ def pd_control(c: PDCtl, z, xm, r, dz) -> float:
 
 
 @jit
-def pd_record(c: PDCtl, z, dz, xm, r, p, tau, d_motor, rec, row, col) -> None:
+def pd_record(c: PDCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) -> None:
     out = pd_law(c, xm, r)
     for j in range(3):
         rec[row, col + j] = out[1 + j]
@@ -406,16 +406,16 @@ def model_neural_control(c: ModelNeuralCtl, z, xm, r, dz) -> float:
 
 
 @jit
-def model_neural_record(c: ModelNeuralCtl, z, dz, xm, r, p, tau, d_motor, rec, row, col):
+def model_neural_record(c: ModelNeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     nb = c.nb
     o = 4 + 2 * nb
     out = model_neural_law(c, z, xm, r)
     _, v, n1, n2, _, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat = out[:14]
     x1, x3 = z[0], z[2]
     # the residuals the networks should learn, from the true plant (eq. 1) and its model
-    a_true = (-p.mass * p.gravity * p.com_distance * np.sin(x1) - p.stiffness * (x1 - x3)) / (
-        p.link_inertia
-    )
+    a_true = (
+        d_link - p.mass * p.gravity * p.com_distance * np.sin(x1) - p.stiffness * (x1 - x3)
+    ) / p.link_inertia
     f1_true = a_true - (c.b0 * (x3 - x1) - c.c0 * np.sin(x1))
     J_used = z[o + 3] if c.adapt_J else c.J0
     dx4_true = (p.stiffness * (x1 - x3) + tau + d_motor) / p.motor_inertia
@@ -435,7 +435,7 @@ def none_control(c: NoCtl, z, xm, r, dz) -> float:
 
 
 @jit
-def none_record(c: NoCtl, z, dz, xm, r, p, tau, d_motor, rec, row, col) -> None:
+def none_record(c: NoCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) -> None:
     pass
 
 
@@ -445,7 +445,7 @@ def control(c, z, xm, r, dz):
     raise NotImplementedError("called from compiled code only")
 
 
-def record(c, z, dz, xm, r, p, tau, d_motor, rec, row, col):
+def record(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     """The controller's recorded signals (compiled dispatch only)."""
     raise NotImplementedError("called from compiled code only")
 
@@ -484,10 +484,10 @@ def _control_impl(c, z, xm, r, dz):
 
 
 @overload(record)
-def _record_impl(c, z, dz, xm, r, p, tau, d_motor, rec, row, col):
+def _record_impl(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     fn = _RECORD[_kind(c)]
 
-    def impl(c, z, dz, xm, r, p, tau, d_motor, rec, row, col):
-        fn(c, z, dz, xm, r, p, tau, d_motor, rec, row, col)
+    def impl(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+        fn(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
 
     return impl

@@ -111,46 +111,68 @@ def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     return _save(fig, out / f"torque.{fmt}")
 
 
-def networks(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
-    """One column per run: each network's estimate over the function it approximates."""
-    rows = (
-        ("E1", r"$E_1(x)$", "rad/s$^2$"),
-        ("Delta2", r"$\Delta_2$", "rad/s$^2$"),
-        ("E2bar", r"$\bar E_2(x)$", "rad/s$^3$"),
-    )
-    n = len(results)
-    fig, axes = plt.subplots(3, n, figsize=(4.2 * n, 7.5), sharex=True, squeeze=False)
-    for c, r in enumerate(results):
-        for ax, (sig, tex, unit) in zip(axes[:, c], rows, strict=True):
-            ax.plot(r.time, r[f"{sig}_true"], color="grey", lw=1.4, alpha=0.6, label=f"{tex}")
-            ax.plot(r.time, r[f"{sig}_hat"], color=colour(c), lw=0.8, label="network estimate")
+# what each controller's networks estimate: (true signal, estimate, label, unit)
+NETWORK_PAIRS = (
+    ("E1_true", "E1_hat", r"$E_1(x)$", "rad/s$^2$"),
+    ("Delta2_true", "Delta2_hat", r"$\Delta_2$", "rad/s$^2$"),
+    ("E2bar_true", "E2bar_hat", r"$\bar E_2(x)$", "rad/s$^3$"),
+    ("f1_true", "f1_hat", r"link residual $f_1$", "rad/s$^2$"),
+    ("f2_true", "f2_hat", r"motor residual $f_2$", "rad/s$^4$"),
+)
+
+
+def _pairs(r: SimResult) -> list[tuple[str, str, str, str]]:
+    return [p for p in NETWORK_PAIRS if p[0] in r.signals and p[1] in r.signals]
+
+
+def networks(results: list[SimResult], out: Path, fmt: str = "png") -> Path | None:
+    """One column per run with networks: each estimate over the function it approximates."""
+    runs = [r for r in results if _pairs(r)]
+    if not runs:
+        return None
+    n, rows = len(runs), max(len(_pairs(r)) for r in runs)
+    fig, axes = plt.subplots(rows, n, figsize=(4.2 * n, 2.5 * rows + 0.5), squeeze=False)
+    for c, r in enumerate(runs):
+        i = results.index(r)
+        pairs = _pairs(r)
+        for ax, (true, hat, tex, unit) in zip(axes[:, c], pairs, strict=False):
+            ax.plot(r.time, r[true], color="grey", lw=1.4, alpha=0.6, label=f"{tex}")
+            ax.plot(r.time, r[hat], color=colour(i), lw=0.8, label="network estimate")
             ax.set_ylabel(f"{tex} [{unit}]")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, loc="upper right")
+        for ax in axes[len(pairs) :, c]:
+            ax.set_visible(False)
         axes[0, c].set_title(label(r), fontsize=10)
-        axes[-1, c].set_xlabel("time [s]")
-    fig.suptitle("Network outputs against the functions they approximate (eq. 30-31)")
+        axes[len(pairs) - 1, c].set_xlabel("time [s]")
+    fig.suptitle("Network outputs against the functions they approximate")
     return _save(fig, out / f"networks.{fmt}")
 
 
-def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
+def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path | None:
+    """The adapted parameters (alpha_hat, J_hat) and the weight norms of every run that has
+    them."""
+    runs = [r for r in results if any(k in r.signals for k in ("alpha_hat", "J_hat", "W1_norm"))]
+    if not runs:
+        return None
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    for i, r in enumerate(results):
-        axes[0].plot(
-            r.time, r["alpha_hat"], color=colour(i), zorder=3 - 0.1 * i, lw=1.2, label=label(r)
-        )
+    for r in runs:
+        i = results.index(r)
+        if "alpha_hat" in r.signals:
+            axes[0].plot(r.time, r["alpha_hat"], color=colour(i), lw=1.2,
+                         label=rf"$\hat\alpha$ {r.name}")  # fmt: skip
+        if "J_hat" in r.signals:
+            axes[0].plot(r.time, 1.0 / r["J_hat"], color=colour(i), lw=1.2, ls="--",
+                         label=rf"$1/\hat J$ {r.name}")  # fmt: skip
         for j, ls in zip((1, 2, 3), ("-", "--", ":"), strict=True):
-            axes[1].plot(
-                r.time,
-                r[f"W{j}_norm"],
-                color=colour(i),
-                ls=ls,
-                lw=1.0,
-                label=f"$\\|\\hat W_{j}\\|$ {r.name}",
-            )
+            if f"W{j}_norm" in r.signals:
+                axes[1].plot(r.time, r[f"W{j}_norm"], color=colour(i), ls=ls, lw=1.0,
+                             label=f"$\\|\\hat W_{j}\\|$ {r.name}")  # fmt: skip
     alpha_true = 1.0 / results[0].experiment.get("plant", {}).get("motor_inertia", float("nan"))
     axes[0].axhline(alpha_true, label=r"true $\alpha = 1/J$", **REF_STYLE)
-    axes[0].set_ylabel(r"$\hat\alpha$ [1/(kg m$^2$)]")
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel(r"$\hat\alpha$, $1/\hat J$ [1/(kg m$^2$)]")
+    axes[1].set_yscale("symlog", linthresh=1e-3)
     axes[1].set_ylabel("weight norms [-]")
     axes[1].set_xlabel("time [s]")
     for ax in axes:
@@ -166,7 +188,7 @@ def all_figures(results: list[SimResult], out: str | Path, fmt: str = "png") -> 
     results = [r for r in results if r.time.size > 1]
     if not results:
         return []
-    return [
+    written = [
         _states(results, out, fmt, "link"),
         _states(results, out, fmt, "motor"),
         tracking(results, out, fmt),
@@ -175,3 +197,4 @@ def all_figures(results: list[SimResult], out: str | Path, fmt: str = "png") -> 
         networks(results, out, fmt),
         adaptation(results, out, fmt),
     ]
+    return [w for w in written if w is not None]

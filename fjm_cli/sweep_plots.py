@@ -16,7 +16,7 @@ import numpy as np
 from fjm_cli.atomic import atomic_path
 from fjm_cli.plotting import _save, colour, plt
 from fjm_cli.sweep import read_results
-from fjm_cli.sweep_summary import KIND, kind_of
+from fjm_cli.sweep_summary import CONTROLLER_KIND, KIND, kind_of
 
 MAX_PANELS = 36
 MAX_LINES = 24
@@ -37,7 +37,11 @@ def sweep_figures(folder: Path, out: Path, fmt: str = "png", metric: str = "itae
     if metric not in rows[0]:
         raise ValueError(f"--metric {metric!r}: not a column of {folder}/results.csv")
     labels = [p["path"] for p in manifest["spec"]["params"]]
-    numeric = [lab for lab in labels if lab != KIND and _numeric([r[lab] for r in rows])]
+    numeric = [
+        lab
+        for lab in labels
+        if lab not in (KIND, CONTROLLER_KIND) and _numeric([r[lab] for r in rows])
+    ]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     by_kind: dict[str, list[dict[str, Any]]] = defaultdict(list)
@@ -48,7 +52,7 @@ def sweep_figures(folder: Path, out: Path, fmt: str = "png", metric: str = "itae
     if manifest["spec"].get("random") is not None:
         return [_scatter(by_kind, numeric, metric, out, fmt)]
     axes = numeric[:2]
-    facets = [lab for lab in labels if lab != KIND and lab not in axes]
+    facets = [lab for lab in labels if lab not in (KIND, CONTROLLER_KIND) and lab not in axes]
     if len(axes) == 1:
         return [_lines(by_kind, axes[0], facets, metric, out, fmt)]
     return [_map(by_kind, axes, facets, metric, out, fmt)]

@@ -11,18 +11,25 @@ from fjm_cli.atomic import write_text
 from fjm_cli.sweep import read_results
 
 KIND = "controller.approximator.kind"
+CONTROLLER_KIND = "controller.kind"
 
 
 def kind_of(manifest: dict[str, Any], row: dict[str, Any]) -> str:
-    if KIND in row and row[KIND] is not None:
-        return str(row[KIND])
-    return str(manifest["base"]["controller"]["approximator"]["kind"])
+    """The controller of a sweep row as tables name it (chebyshev, rbf, model-rbf, pd, ...)."""
+    from fjm_cli.result import controller_label
+
+    controller = dict(manifest["base"].get("controller") or {})
+    if row.get(CONTROLLER_KIND) is not None:
+        controller = {"kind": row[CONTROLLER_KIND]}
+    if row.get(KIND) is not None:
+        controller["approximator"] = {"kind": row[KIND]}
+    return controller_label({"controller": controller})
 
 
 def summarize(folder: Path, metric: str = "itae") -> dict[str, Any]:
     manifest, rows = read_results(folder)
     labels = [p["path"] for p in manifest["spec"]["params"]]
-    others = [lab for lab in labels if lab != KIND]
+    others = [lab for lab in labels if lab not in (KIND, CONTROLLER_KIND)]
     by_kind: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         by_kind[kind_of(manifest, r)].append(r)

@@ -19,12 +19,15 @@ numpy generators seeded in the experiment, so they do not depend on --jobs or th
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fjm_cli._jit import jit
-from fjm_cli.config import Experiment, ParameterUncertainty
 from fjm_cli.plant import PlantParams
+
+if TYPE_CHECKING:  # the core imports no pydantic: the conversions below only read attributes
+    from fjm_cli.config import Experiment, ParameterUncertainty
 
 DRIFT, STEP, RAMP, SINE = 0, 1, 2, 3
 # parameter indices of param_terms, in PlantParams order where they vary
