@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness clean
+.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness robust clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -67,3 +67,9 @@ robustness: $(STAMP)  ## robustness curves: stiffness drift amplitude 0-0.6, bot
 	$(FJM) sweep configs/paper/cnn.yaml --overlay configs/scenarios/stiffness-drift.yaml \
 		--out results/sweeps/robustness-stiffness --param controller.approximator.kind=chebyshev,rbf \
 		--param uncertainty.parameters.stiffness.drift.amplitude=0.0:0.6:13
+
+ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/baselines/exact.yaml \
+	configs/baselines/pd.yaml configs/robust/cnn.yaml configs/robust/rbf.yaml
+
+robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
+	$(BIN)/python -m fjm_cli.robust_study --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)

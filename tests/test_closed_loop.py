@@ -170,15 +170,22 @@ def run_steps_with_nrt():
     return njit(error_model="numpy")(cl.run_steps.py_func)
 
 
+ROBUST = {"controller": {"kind": "model-neural", "adaptive_inertia": {"gain": 1.0}}}
+
+
 @pytest.mark.parametrize("unc", [{}, EVERY_FEATURE], ids=["nominal", "every-feature"])
+@pytest.mark.parametrize("ctrl", [None, ROBUST], ids=["paper", "model-neural"])
 def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
-    experiment, unc, run_steps_with_nrt
+    experiment, unc, ctrl, run_steps_with_nrt
 ):
     """run_steps is compiled without reference counting (fjm_cli._jit.jit_loop); the same
     source compiled with numba's default memory management must give the same bits."""
     from fjm_cli._jit import _HAS_NRT_OPTION
 
     assert cl.run_steps.targetoptions.get("_nrt") is (False if _HAS_NRT_OPTION else None)
+    if ctrl is not None:
+        net = experiment["controller"]["approximator"]
+        experiment = {**experiment, "controller": {**ctrl["controller"], "approximator": net}}
     exp = validate({**short(experiment, 0.4, record_every=7), "uncertainty": unc})
     s = exp.simulation
     outs = []

@@ -37,3 +37,17 @@ def test_trapezoid_is_second_order():
         errs.append(abs(metrics_of_samples(t, t**3, t, 0.5)["ise"] - 1 / 7))
     assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.05)
     assert errs[1] / errs[2] == pytest.approx(4.0, rel=0.05)
+
+
+def test_tau_variation_is_the_total_variation_per_second():
+    """tau = a sin(w t) over n whole periods varies by 4 a per period: TV = 4 a n / T."""
+    a, w, n = 0.3, 2.0, 5
+    T = 2 * np.pi * n / w
+    for steps in (1000, 100_000):
+        t = np.linspace(0.0, T, steps + 1)
+        tau = a * np.sin(w * t)
+        m = metrics_of_samples(t, np.zeros_like(t), tau, 0.0)
+        err = abs(m["tau_variation"] - 4 * a * n / T)
+    assert err < 1e-8
+    m = metrics_of_samples(t, np.zeros_like(t), np.full_like(t, 0.7), 0.0)
+    assert m["tau_variation"] == 0.0
