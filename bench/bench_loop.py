@@ -3,7 +3,10 @@
 Both run the paper's CNN experiment (30 s). The reference is the *same* closed-loop code run
 interpreted (NUMBA_DISABLE_JIT=1, in a subprocess) and integrated by DOP853 at rtol 1e-8, with
 ITAE as an extra state. Times are measured in this one run, on this machine; the figure that
-matters is the ratio. Writes results/bench/loop.json.
+matters is the ratio. The loop is also timed against a baseline version of fjm (the git
+revision FJM_BENCH_BASELINE, default a472f22: the loop before controllers became parts), run
+from an extracted copy in a subprocess of this same run, alternating with this version.
+Writes results/bench/loop.json.
 """
 
 from __future__ import annotations
@@ -40,6 +43,68 @@ wall = time.perf_counter() - t0
 print(json.dumps({"wall": wall, "itae": float(sol.y[-1, -1]), "nfev": int(sol.nfev),
                   "success": bool(sol.success)}))
 """
+
+
+TIMER = r"""
+import json, statistics, sys, time
+from fjm_cli.config import load_experiment
+from fjm_cli.simulate import simulate
+import fjm_cli
+exp = load_experiment(sys.argv[1])
+simulate(exp, record=False)
+times = []
+for _ in range(int(sys.argv[2])):
+    t0 = time.perf_counter()
+    r = simulate(exp, record=False)
+    times.append(time.perf_counter() - t0)
+print(json.dumps({"best": min(times), "itae": r.metrics["itae"], "where": fjm_cli.__file__}))
+"""
+
+
+def time_versions(baseline: str, rounds: int = 3) -> dict | None:
+    """Best loop time (record=False) of this version and of ``baseline``, alternating."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="fjm-baseline-"))
+    try:
+        tar = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", baseline, "fjm_cli"],
+            capture_output=True,
+            check=True,
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    except (subprocess.CalledProcessError, FileNotFoundError) as err:
+        print(f"baseline {baseline}: not available ({err}); skipped")
+        shutil.rmtree(tmp, ignore_errors=True)
+        return None
+    best = {"this": float("inf"), "baseline": float("inf")}
+    itae = {}
+    env_base = {**os.environ, "PYTHONPATH": str(tmp)}
+    try:
+        for _ in range(rounds):
+            for name, env in (("baseline", env_base), ("this", dict(os.environ))):
+                out = subprocess.run(
+                    [sys.executable, "-c", TIMER, str(CONFIG), "5"],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                    cwd=tmp,
+                )
+                res = json.loads(out.stdout.strip().splitlines()[-1])
+                best[name] = min(best[name], res["best"])
+                itae[name] = res["itae"]
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {
+        "baseline": baseline,
+        "this_s": best["this"],
+        "baseline_s": best["baseline"],
+        "ratio": best["this"] / best["baseline"],
+        "itae_this": itae["this"],
+        "itae_baseline": itae["baseline"],
+    }
 
 
 def time_compiled(repeats: int = 7) -> tuple[float, float, float]:
@@ -82,7 +147,16 @@ def main() -> None:
     )
     print(f"speed-up {ratio:.0f}x; ITAE agrees to 4 digits: {same}")
     print(f"targets: loop <= 0.2 s: {compiled <= 0.2}; >= 30x: {ratio >= 30}")
+    versus = time_versions(os.environ.get("FJM_BENCH_BASELINE", "a472f22"))
+    if versus:
+        print(
+            f"loop (metrics only) this version {versus['this_s']:.3f} s, baseline "
+            f"{versus['baseline']} {versus['baseline_s']:.3f} s: {versus['ratio']:.2f}x "
+            f"(target <= 1.15x: {versus['ratio'] <= 1.15}); ITAE {versus['itae_this']:.10f} "
+            f"vs {versus['itae_baseline']:.10f}"
+        )
     report = {
+        "versus_baseline": versus,
         "compiled_loop_s": compiled,
         "compiled_loop_median_s": median,
         "compiled_itae": itae,

@@ -441,13 +441,15 @@ def none_record(c: NoCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) 
 
 # ------------------------------------------------------------------------- the dispatch
 def control(c, z, xm, r, dz):
-    """The commanded torque; writes the controller's state rates (compiled dispatch only)."""
-    raise NotImplementedError("called from compiled code only")
+    """The commanded torque; writes the controller's state rates. In compiled code the
+    overload below resolves the kind at compile time; from Python (or with
+    NUMBA_DISABLE_JIT) this dispatches on the type."""
+    return _CONTROL[type(c)](c, z, xm, r, dz)
 
 
 def record(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
-    """The controller's recorded signals (compiled dispatch only)."""
-    raise NotImplementedError("called from compiled code only")
+    """The controller's recorded signals into rec[row, col:]."""
+    _RECORD[type(c)](c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
 
 
 _CONTROL = {
