@@ -28,7 +28,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from fjm_cli.config import load_experiment
 from fjm_cli.reference import evaluate
-from fjm_cli.simulate import build
+from fjm_cli.simulation import build
 exp = load_experiment(sys.argv[1])
 loop = build(exp)
 T = exp.simulation.duration
@@ -48,7 +48,10 @@ print(json.dumps({"wall": wall, "itae": float(sol.y[-1, -1]), "nfev": int(sol.nf
 TIMER = r"""
 import json, statistics, sys, time
 from fjm_cli.config import load_experiment
-from fjm_cli.simulate import simulate
+try:
+    from fjm_cli.simulation import simulate
+except ImportError:  # versions before the module was renamed
+    from fjm_cli.simulate import simulate
 import fjm_cli
 exp = load_experiment(sys.argv[1])
 simulate(exp, record=False)
@@ -110,7 +113,7 @@ def time_versions(baseline: str, rounds: int = 3) -> dict | None:
 def time_compiled(repeats: int = 7) -> tuple[float, float, float]:
     """(best, median, ITAE) of ``repeats`` runs after a warm-up."""
     from fjm_cli.config import load_experiment
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulation import simulate
 
     exp = load_experiment(CONFIG)
     simulate(exp)  # compile / load the cache

@@ -19,7 +19,7 @@ CONFIG = ROOT / "configs" / "paper" / "cnn.yaml"
 
 
 def main() -> None:
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulation import simulate
     from fjm_cli.sweep import run_sweep
 
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))

@@ -1,17 +1,25 @@
 """fjm: adaptive neural-network backstepping control of flexible-joint manipulators.
 
-The numerical core (plant, reference, approximators, controller, integrator, metrics, closed
-loop) knows nothing of YAML, typer, HDF5 or matplotlib. ``fjm_cli.simulate`` is the Python API.
+The numerical core (plant, reference, approximators, controllers, integrator, metrics, closed
+loop) knows nothing of YAML, typer, HDF5 or matplotlib. ``fjm_cli.simulate(experiment)`` is
+the Python API (``fjm_cli.simulation`` holds it).
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "simulate"]
 
+if TYPE_CHECKING:
+    from fjm_cli.simulation import simulate
 
-def __getattr__(name: str):  # lazy, so that `import fjm_cli` does not compile numba code
+
+def __getattr__(name: str) -> Any:  # lazy: `import fjm_cli` loads neither numba nor pydantic
     if name == "simulate":
-        from fjm_cli.simulate import simulate
+        from fjm_cli.simulation import simulate
 
         return simulate
     raise AttributeError(name)

@@ -1,7 +1,7 @@
 """Experiment files: pydantic models of the DESIGN.md contract, loading and ``--set`` overrides.
 
 This is the validation edge. Everything here is converted to plain tuples and arrays (see
-``fjm_cli.simulate.build``) before the numerical core sees it.
+``fjm_cli.simulation.build``) before the numerical core sees it.
 """
 
 from __future__ import annotations

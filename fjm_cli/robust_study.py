@@ -92,7 +92,7 @@ def _explained(true, est) -> tuple[float, float]:
 
 def _run(task: tuple[str, str, str, list, list]) -> dict[str, Any]:
     from fjm_cli.config import load_experiment
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulation import simulate
 
     controller, group, case, overlays, overrides = task
     exp = load_experiment(controller, overrides, overlays)

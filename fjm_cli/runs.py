@@ -17,7 +17,7 @@ from fjm_cli.atomic import staged_dir, write_text
 from fjm_cli.config import Experiment, dump_yaml
 from fjm_cli.metrics import METRIC_KEYS
 from fjm_cli.result import SimResult
-from fjm_cli.simulate import ProgressFn, n_signals, record_rows, simulate
+from fjm_cli.simulation import ProgressFn, n_signals, record_rows, simulate
 from fjm_cli.trace import TraceWriter, check_space, estimate_bytes, write_trace
 
 TRACE, METRICS, CONFIG = "trace.h5", "metrics.json", "config.yaml"

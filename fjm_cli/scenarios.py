@@ -16,7 +16,7 @@ from pathlib import Path
 from fjm_cli.atomic import staged_dir, write_text
 from fjm_cli.config import load_experiment
 from fjm_cli.runs import check_comparable, to_csv, to_markdown, write_comparison
-from fjm_cli.simulate import simulate
+from fjm_cli.simulation import simulate
 
 COLUMNS = ("status", "t_end", "itae", "max_ss_error", "rmse", "control_energy", "max_abs_tau")
 

@@ -251,7 +251,7 @@ def run_point(
     trace_dir: str | None,
 ) -> dict[str, Any]:
     """Compute one point; never raises. Returns its row (without the swept columns)."""
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulation import simulate
 
     log = os.environ.get("FJM_SWEEP_LOG")
     if log:  # audit trail of computed points (used by the resume test)
@@ -467,7 +467,7 @@ def _exit_with_parent(parent: int, period: float = 0.5) -> None:
 
 def _warm_up(parent: int | None = None) -> None:
     """In a pool worker: exit with the parent, and load the compiled loop (numba cache)."""
-    from fjm_cli.simulate import simulate
+    from fjm_cli.simulation import simulate
 
     if parent is not None:
         _exit_with_parent(parent)

@@ -11,7 +11,7 @@ from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli.config import validate
 from fjm_cli.integrator import rk4_step
-from fjm_cli.simulate import build, simulate
+from fjm_cli.simulation import build, simulate
 
 
 def _run_loop(exp: dict, duration: float, dt: float) -> np.ndarray:
@@ -223,7 +223,7 @@ def test_compiled_loop_is_the_generic_rk4_step_of_the_rhs(experiment):
 def test_chunked_run_records_the_same_rows_as_one_chunk(monkeypatch):
     """simulate() runs the loop in chunks (for progress); a record interval that does not divide
     the chunk length must not shift or drop rows."""
-    from fjm_cli import simulate as sm
+    from fjm_cli import simulation as sm
 
     exp = {"simulation": {"duration": 0.5, "steady_state_from": 0.25, "record_every": 7}}
     monkeypatch.setattr(sm, "CHUNK_STEPS", 1000)

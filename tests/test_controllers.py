@@ -14,7 +14,7 @@ from scipy.linalg import expm
 
 from fjm_cli import controllers as ctl
 from fjm_cli.config import validate
-from fjm_cli.simulate import build, simulate
+from fjm_cli.simulation import build, simulate
 
 
 def experiment(controller: dict, duration: float, plant: dict | None = None, **sim) -> dict:

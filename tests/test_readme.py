@@ -1,10 +1,38 @@
-"""The README stays true: its field reference is the one generated from the models."""
+"""The README stays true: its field reference is the one generated from the models, and every
+code block runs as written (console commands, the YAML example, the Python blocks)."""
 
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from fjm_cli.fields import reference_markdown
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+BLOCK = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
+
+
+def blocks(kind: str) -> list[str]:
+    return [body for k, body in BLOCK.findall(README.read_text()) if k == kind]
+
+
+def commands() -> list[tuple[str, int]]:
+    """Every `$ ...` line of the console blocks (continuations joined), with the exit code its
+    comment promises (``exit N``; 0 otherwise)."""
+    out = []
+    for body in blocks("console"):
+        for cmd in body.replace("\\\n", " ").splitlines():
+            if cmd.startswith("$ "):
+                code = re.search(r"#.*\bexit (\d)", cmd)
+                out.append((cmd[2:].split(" #")[0].strip(), int(code[1]) if code else 0))
+    return out
 
 
 def test_field_reference_is_current():
@@ -14,5 +42,83 @@ def test_field_reference_is_current():
 
 
 def test_readme_gives_the_two_setup_commands():
-    text = README.read_text()
-    assert "make paper" in text and "make test" in text
+    (setup,) = [b for b in blocks("sh") if "make paper" in b]
+    assert "make test" in setup
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    """A folder with the project's configs and Makefile, as a user's checkout has them."""
+    d = tmp_path_factory.mktemp("readme")
+    shutil.copytree(ROOT / "configs", d / "configs")
+    shutil.copy(ROOT / "Makefile", d / "Makefile")
+    shutil.copy(ROOT / "pyproject.toml", d / "pyproject.toml")
+    return d
+
+
+def test_every_console_command_runs_as_written(workdir):
+    cmds = commands()
+    assert len(cmds) >= 12
+    for cmd, code in cmds:
+        argv = shlex.split(cmd)
+        if argv[0] == ".":
+            continue  # activating the venv: the test runs in it
+        if argv[0] == "make":  # the targets exist (they run in CI and by hand, not here)
+            out = subprocess.run(["make", "-n", *argv[1:]], cwd=workdir, capture_output=True)
+            assert out.returncode == 0, (cmd, out.stderr)
+            continue
+        assert argv[0] == "fjm", cmd
+        out = subprocess.run(
+            [sys.executable, "-m", "fjm_cli.cli.main", *argv[1:]],
+            cwd=workdir,
+            capture_output=True,
+            text=True,
+        )
+        assert out.returncode == code, (cmd, out.stdout[-2000:], out.stderr[-2000:])
+
+
+def test_the_yaml_example_is_a_valid_overlay(workdir):
+    (example,) = [b for b in blocks("yaml") if b.startswith("uncertainty:")]
+    f = workdir / "example-overlay.yaml"
+    f.write_text(example)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fjm_cli.cli.main",
+            "validate",
+            "configs/paper/cnn.yaml",
+            "--overlay",
+            str(f),
+        ],
+        cwd=workdir,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+
+
+def test_every_python_block_runs(workdir):
+    """After `make paper` (its recipe, run here without figures), every Python block runs."""
+    paper = [
+        sys.executable,
+        "-m",
+        "fjm_cli.cli.main",
+        "compare",
+        "configs/paper/cnn.yaml",
+        "configs/paper/rbf.yaml",
+        "configs/paper/rbf-liu.yaml",
+        "--out",
+        "results/paper",
+        "--force",
+        "--no-plots",
+        "-q",
+    ]
+    subprocess.run(paper, cwd=workdir, check=True)
+    pys = blocks("python")
+    assert len(pys) >= 2
+    for code in pys:
+        out = subprocess.run(
+            [sys.executable, "-c", code], cwd=workdir, capture_output=True, text=True
+        )
+        assert out.returncode == 0, (code, out.stderr[-2000:])

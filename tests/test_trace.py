@@ -3,7 +3,7 @@
 import numpy as np
 from conftest import PAPER_CNN, short
 
-from fjm_cli.simulate import simulate
+from fjm_cli.simulation import simulate
 from fjm_cli.trace import provenance, read_trace, write_trace
 
 

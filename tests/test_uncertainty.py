@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from fjm_cli import uncertainty as unc
 from fjm_cli.config import ExperimentError, validate
 from fjm_cli.plant import PlantParams
-from fjm_cli.simulate import build, simulate
+from fjm_cli.simulation import build, simulate
 
 P0 = PlantParams(1.35e-3, 0.216, 0.2, 0.02, 9.8, 7.47)
 

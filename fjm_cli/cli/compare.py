@@ -59,7 +59,7 @@ def compare(
     from fjm_cli.metrics import METRIC_KEYS
     from fjm_cli.runs import check_comparable, rows_of, write_comparison
     from fjm_cli.runs import gate as gate_check
-    from fjm_cli.simulate import check_memory, simulate
+    from fjm_cli.simulation import check_memory, simulate
 
     fmt = check_format(fmt)
     if len(experiments) < 2:
