@@ -47,32 +47,42 @@ class _GuardedFile:
     """The file object under h5py (its ``fileobj`` driver). The first failed write (disk full)
     is kept in ``error``, and later writes are discarded while positions stay consistent, so
     that HDF5 can still close the file: a failed HDF5 close crashes h5py at garbage collection
-    (seen with h5py 3.16, a segmentation fault)."""
+    (seen with h5py 3.16, a segmentation fault). A Ctrl-C or SIGTERM that lands inside a call
+    from HDF5 is held in ``pending`` (HDF5 must not see it) and raised by the writer after."""
 
     def __init__(self, path: Path) -> None:
         self.fh = open(path, "w+b")  # noqa: SIM115 (closed by TraceWriter)
         self.error: OSError | None = None
+        self.pending: BaseException | None = None
         self.pos = 0
 
     def _guard(self, op, *args):
-        try:
-            return op(*args)
-        except OSError as err:
-            self.error = err
-            return None
+        while True:
+            try:
+                return op(*args)
+            except OSError as err:
+                self.error = err
+                return None
+            except KeyboardInterrupt as err:  # the handler has run; finish the operation
+                self.pending = err
+
+    def _write_at(self, data: bytes) -> int:
+        self.fh.seek(self.pos)
+        return self.fh.write(data)
+
+    def _read_at(self, n: int) -> bytes:
+        self.fh.seek(self.pos)
+        return self.fh.read(n)
 
     def write(self, data: bytes) -> int:
-        if self.error is None:
-            self.fh.seek(self.pos)
-            if self._guard(self.fh.write, data) is not None:
-                self.pos = self.fh.tell()
-                return len(data)
+        if self.error is None and self._guard(self._write_at, data) is not None:
+            self.pos = self.fh.tell()
+            return len(data)
         self.pos += len(data)
         return len(data)
 
     def read(self, n: int = -1) -> bytes:
-        self.fh.seek(self.pos)
-        data = self.fh.read(n)
+        data = self._guard(self._read_at, n) or b""
         self.pos += len(data)
         return data
 
@@ -190,6 +200,8 @@ class TraceWriter:
             raise _as_os_error(err, self.path) from None
 
     def _check(self) -> None:
+        if self.file.pending is not None:
+            raise self.file.pending
         if self.file.error is not None:
             raise self.file.error
 
