@@ -48,6 +48,33 @@ class LoopModel(NamedTuple):
     max_rate: float  # inf: no rate limit [N m/s]
 
 
+class Uncertain(NamedTuple):
+    """What acts on the plant that the controller does not know (``fjm_cli.uncertainty``)."""
+
+    param_terms: np.ndarray  # (n, 5) time-varying parameters
+    torque_terms: np.ndarray  # (n, 5) disturbance torques
+    held: np.ndarray  # (N + 1, 6) or (0, 6): per-step noise and random torques
+
+
+class Scratch(NamedTuple):
+    """Work arrays of the loop (nothing under it may allocate)."""
+
+    act: np.ndarray  # (1,) the rate limiter's torque
+    xm: np.ndarray  # (4,) the measured state
+    K: np.ndarray  # (3, nz) RK4 stages
+    zs: np.ndarray  # (nz,) a stage argument
+
+
+class Stepping(NamedTuple):
+    """How one call of ``run_steps`` steps and records."""
+
+    dt: float  # [s]
+    record_every: int
+    row0: int  # the record row of rec[0] (a chunk of the run)
+    ss_from: float  # start of the steady-state window [s]
+    bound: float  # divergence bound
+
+
 # Signals every run records: (name, unit), in the column order of the record buffer; the
 # controller's own signals (controllers.signals) follow them.
 COMMON_SIGNALS: tuple[tuple[str, str], ...] = (
@@ -120,9 +147,7 @@ def closed_loop_rhs(
     r: tuple,
     m: LoopModel,
     c: NamedTuple,
-    param_terms: np.ndarray,
-    torque_terms: np.ndarray,
-    held: np.ndarray,
+    u: Uncertain,
     tau_hold: float,
     xm: np.ndarray,
     dz: np.ndarray,
@@ -133,7 +158,7 @@ def closed_loop_rhs(
 
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns
     (tau, tau_cmd, d_link, d_motor)."""
-    d_link, d_motor = measure(k, t, t_step, z, torque_terms, held, xm)
+    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, xm)
     tau_cmd = ctl.control(c, z, xm, r, dz)
     if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
         tau = tau_hold
@@ -141,7 +166,7 @@ def closed_loop_rhs(
         tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
     else:
         tau = tau_cmd
-    p = plant_at(t, t_step, m.plant, param_terms) if param_terms.shape[0] > 0 else m.plant
+    p = plant_at(t, t_step, m.plant, u.param_terms) if u.param_terms.shape[0] > 0 else m.plant
     dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, p, d_link, d_motor)
     return tau, tau_cmd, d_link, d_motor
 
@@ -177,19 +202,15 @@ def record_row(
 def observe(
     k: int,
     t: float,
-    dt: float,
     z: np.ndarray,
     r: tuple,
     m: LoopModel,
     c: NamedTuple,
-    param_terms: np.ndarray,
-    torque_terms: np.ndarray,
-    held: np.ndarray,
-    act: np.ndarray,
-    xm: np.ndarray,
+    u: Uncertain,
+    w: Scratch,
+    st: Stepping,
     dz: np.ndarray,
     row: int,
-    ss_from: float,
     rec: np.ndarray,
     acc: np.ndarray,
 ) -> float:
@@ -198,13 +219,13 @@ def observe(
     torque held over the step (NaN: none)."""
     tau_hold = np.nan
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
-        out = closed_loop_rhs(t, t, k, z, r, m, c, param_terms, torque_terms, held, np.nan, xm, dz)
-        tau_hold = actuator(out[1], act[0], m.max_rate * dt, m.max_torque)
-        act[0] = tau_hold
-    out = closed_loop_rhs(t, t, k, z, r, m, c, param_terms, torque_terms, held, tau_hold, xm, dz)
-    mt.accumulate(acc, t, z[0] - r[0], out[0], ss_from)
+        out = closed_loop_rhs(t, t, k, z, r, m, c, u, np.nan, w.xm, dz)
+        tau_hold = actuator(out[1], w.act[0], m.max_rate * st.dt, m.max_torque)
+        w.act[0] = tau_hold
+    out = closed_loop_rhs(t, t, k, z, r, m, c, u, tau_hold, w.xm, dz)
+    mt.accumulate(acc, t, z[0] - r[0], out[0], st.ss_from)
     if row >= 0:
-        record_row(row, t, z, dz, out, r, m, c, param_terms, xm, rec)
+        record_row(row, t, z, dz, out, r, m, c, u.param_terms, w.xm, rec)
     return tau_hold
 
 
@@ -213,29 +234,19 @@ def run_steps(
     z: np.ndarray,
     k_start: int,
     k_stop: int,
-    dt: float,
     m: LoopModel,
     c: NamedTuple,
     ref_terms: np.ndarray,
-    param_terms: np.ndarray,
-    torque_terms: np.ndarray,
-    held: np.ndarray,
-    act: np.ndarray,
-    xm: np.ndarray,
-    K: np.ndarray,
-    zs: np.ndarray,
-    record_every: int,
-    row0: int,
-    ss_from: float,
-    bound: float,
+    rot: np.ndarray,
+    u: Uncertain,
+    w: Scratch,
+    st: Stepping,
     rec: np.ndarray,
     acc: np.ndarray,
-    rot: np.ndarray,
 ) -> tuple[int, int]:
-    """Advance z in place over steps k_start..k_stop-1 (t_k = k dt). Step k = i record_every
-    is recorded in row i - row0 of ``rec`` (a buffer for one chunk of the run).
-
-    ``rot = half_step_rotations(ref_terms, dt)``; ``K`` (3, nz) and ``zs`` are scratch.
+    """Advance z in place over steps k_start..k_stop-1 (t_k = k dt) with controller ``c``.
+    Step k = i record_every is recorded in row i - row0 of ``rec`` (a buffer for one chunk of
+    the run); ``rot = half_step_rotations(ref_terms, dt)``.
 
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
@@ -245,9 +256,11 @@ def run_steps(
     # (checked on import there), so each stage argument needs the previous stage alone; the
     # weighted sum of the stages is accumulated in zn as they come.
     nz = z.shape[0]
+    dt, record_every, row0, bound = st.dt, st.record_every, st.row0, st.bound
+    xm, zs = w.xm, w.zs
     # reference_stages gives the reference at t, t + dt/2 and t + dt: the stage times of RK4_C
     assert RK4_C[1] == RK4_C[2] == 0.5 and RK4_C[3] == 1.0
-    K0, Ks, zn = K[0], K[1], K[2]
+    K0, Ks, zn = w.K[0], w.K[1], w.K[2]
     next_row = (k_start + record_every - 1) // record_every  # a countdown, not k % N per step
     next_k = next_row * record_every
     for k in range(k_start, k_stop):
@@ -258,10 +271,7 @@ def run_steps(
             next_row += 1
             next_k += record_every
         r0, r_half, r1 = reference_stages(t, m.ref_kind, ref_terms, m.ref_offset, rot)
-        tau_hold = observe(
-            k, t, dt, z, r0, m, c, param_terms, torque_terms, held, act, xm, K0, row, ss_from,
-            rec, acc,
-        )  # fmt: skip
+        tau_hold = observe(k, t, z, r0, m, c, u, w, st, K0, row, rec, acc)
         prev = K0
         for i in range(nz):
             zn[i] = z[i]
@@ -270,10 +280,8 @@ def run_steps(
             for i in range(nz):
                 zn[i] += h_b * prev[i]
                 zs[i] = z[i] + h_a * prev[i]
-            closed_loop_rhs(
-                t + RK4_C[s] * dt, t, k, zs, r_half if s < 3 else r1, m, c, param_terms,
-                torque_terms, held, tau_hold, xm, Ks,
-            )  # fmt: skip
+            r = r_half if s < 3 else r1
+            closed_loop_rhs(t + RK4_C[s] * dt, t, k, zs, r, m, c, u, tau_hold, xm, Ks)
             prev = Ks
         h_b = RK4_B[N_STAGES - 1] * dt
         diverged = False
@@ -310,8 +318,13 @@ class LoopSystem:
     def signals(self) -> tuple[tuple[str, str], ...]:
         return signals_of(self.ctrl)
 
-    def _arrays(self) -> tuple:
-        return self.param_terms, self.torque_terms, self.held
+    @property
+    def uncertain(self) -> Uncertain:
+        return Uncertain(self.param_terms, self.torque_terms, self.held)
+
+    @property
+    def scratch(self) -> Scratch:
+        return Scratch(self.act, self.xm, self.K, self.zs)
 
     def reference(self, t: float) -> tuple[float, float, float, float, float]:
         return reference_derivatives(float(t), self.ref.kind, self.ref.terms, self.ref.offset)
@@ -321,26 +334,46 @@ class LoopSystem:
         dz = np.empty_like(self.z0)
         z = np.ascontiguousarray(z, dtype=np.float64)
         t = float(t)
-        closed_loop_rhs(
-            t, t, 0, z, self.reference(t), self.model, self.ctrl, *self._arrays(), np.nan,
-            self.xm, dz,
-        )  # fmt: skip
+        r = self.reference(t)
+        closed_loop_rhs(t, t, 0, z, r, self.model, self.ctrl, self.uncertain, np.nan, self.xm, dz)
         return dz
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
         row = k // every - row0 if k % every == 0 else -1
+        st = Stepping(dt, every, row0, ss_from, np.inf)
         observe(
-            k, t, dt, z, self.reference(t), self.model, self.ctrl, *self._arrays(), self.act,
-            self.xm, self.K[0], row, ss_from, rec, acc,
-        )  # fmt: skip
+            k,
+            t,
+            z,
+            self.reference(t),
+            self.model,
+            self.ctrl,
+            self.uncertain,
+            self.scratch,
+            st,
+            self.K[0],
+            row,
+            rec,
+            acc,
+        )
 
     def run(
         self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, steps=None, row0=0
     ) -> tuple[int, int]:
         """``run_steps`` on this system (``steps``: another compilation of it, for tests)."""
-        p, d, h = self._arrays()
+        st = Stepping(dt, every, row0, ss_from, bound)
+        rot = half_step_rotations(self.ref.terms, dt)
         return (steps or run_steps)(
-            z, k_start, k_stop, dt, self.model, self.ctrl, self.ref.terms, p, d, h, self.act,
-            self.xm, self.K, self.zs, every, row0, ss_from, bound, rec, acc,
-            half_step_rotations(self.ref.terms, dt),
-        )  # fmt: skip
+            z,
+            k_start,
+            k_stop,
+            self.model,
+            self.ctrl,
+            self.ref.terms,
+            rot,
+            self.uncertain,
+            self.scratch,
+            st,
+            rec,
+            acc,
+        )
