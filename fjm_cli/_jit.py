@@ -20,7 +20,7 @@ from numba.core.errors import NumbaIRAssumptionWarning
 # ~/.cache/fjm), so any edit of a core file compiles afresh. tests/test_jit.py checks the list.
 CORE_MODULES = (
     "_jit", "approximators", "closed_loop", "controller", "controllers", "integrator",
-    "metrics", "plant", "reference", "uncertainty",
+    "metric_names", "metrics", "plant", "reference", "uncertainty",
 )  # fmt: skip
 
 

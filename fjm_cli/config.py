@@ -24,6 +24,8 @@ from pydantic import (
     model_validator,
 )
 
+from fjm_cli.metric_names import METRIC_KEYS
+
 
 class ExperimentError(ValueError):
     """Invalid experiment input; the message names the file, the field path and the reason."""
@@ -520,17 +522,7 @@ class Uncertainty(_Model):
     actuator: Actuator | None = None
 
 
-MetricName = Literal[
-    "itae",
-    "iae",
-    "ise",
-    "rmse",
-    "max_abs_error",
-    "max_ss_error",
-    "control_energy",
-    "max_abs_tau",
-    "tau_variation",
-]
+MetricName = Literal[METRIC_KEYS]  # type: ignore[valid-type]
 
 
 class Experiment(_Model):

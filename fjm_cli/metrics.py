@@ -12,33 +12,13 @@ import math
 import numpy as np
 
 from fjm_cli._jit import jit
+from fjm_cli.metric_names import METRIC_KEYS, METRIC_UNITS
+
+__all__ = ["METRIC_KEYS", "METRIC_UNITS", "accumulate", "finalize", "metrics_of_samples"]
 
 # accumulator layout
 ITAE, IAE, ISE, ENERGY, MAX_E, MAX_SS, MAX_TAU, T_PREV, E_PREV, TAU_PREV, COUNT, TV = range(12)
 N_ACC = 12
-
-METRIC_KEYS = (
-    "itae",
-    "iae",
-    "ise",
-    "rmse",
-    "max_abs_error",
-    "max_ss_error",
-    "control_energy",
-    "max_abs_tau",
-    "tau_variation",
-)
-METRIC_UNITS = {
-    "itae": "rad s^2",
-    "iae": "rad s",
-    "ise": "rad^2 s",
-    "rmse": "rad",
-    "max_abs_error": "rad",
-    "max_ss_error": "rad",
-    "control_energy": "N^2 m^2 s",
-    "max_abs_tau": "N m",
-    "tau_variation": "N m/s",
-}
 
 
 def new_accumulator() -> np.ndarray:

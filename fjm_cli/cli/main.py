@@ -10,6 +10,7 @@ from fjm_cli.cli.compare import compare
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
 from fjm_cli.cli.sweep import sweep
+from fjm_cli.cli.tune import tune
 from fjm_cli.cli.validate import validate
 
 app = typer.Typer(
@@ -44,6 +45,7 @@ def main(
 app.command()(run)
 app.command()(compare)
 app.command()(sweep)
+app.command()(tune)
 app.command()(plot)
 app.command()(validate)
 
