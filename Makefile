@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness robust clean
+.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -73,3 +73,14 @@ ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/
 
 robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
 	$(BIN)/python -m fjm_cli.robust_study --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
+
+TUNED := $(foreach k,1 2 3 4,--param controller.gains.k$(k)=0.5..3.0)
+
+tune: sweep-gains  ## tune k1..k4 of the paper CNN and the robust CNN for ITAE: results/tune/summary.md
+	$(FJM) tune configs/paper/cnn.yaml $(TUNED) --objective itae --trials 80 --seed 0 \
+		--out results/tune/paper-cnn -q
+	$(FJM) tune configs/robust/cnn.yaml $(TUNED) --objective itae --trials 80 --seed 0 \
+		--out results/tune/robust-cnn -q
+	$(BIN)/python -m fjm_cli.tune results/sweeps/gains results/tune/paper-cnn \
+		results/tune/robust-cnn > results/tune/summary.md
+	@cat results/tune/summary.md

@@ -206,8 +206,16 @@ def _sampler(spec: TuneSpec, k: int):
     seed = spec.seed + k
     if spec.sampler == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    cons = (lambda ft: ft.user_attrs.get("constraints", [0.0])) if spec.constraints else None
+    if not spec.constraints or _HAS_SET_CONSTRAINT():
+        return optuna.samplers.TPESampler(seed=seed)
+    cons = lambda ft: ft.user_attrs.get("constraints", [0.0])  # noqa: E731 (optuna < 5)
     return optuna.samplers.TPESampler(seed=seed, constraints_func=cons)
+
+
+def _HAS_SET_CONSTRAINT() -> bool:
+    import optuna
+
+    return hasattr(optuna.trial.Trial, "set_constraint")
 
 
 @dataclass
@@ -363,6 +371,9 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
     feasible = all(v <= 0 for v in violations)
     trial.set_user_attr("feasible", feasible)
     trial.set_user_attr("constraints", violations or [0.0])
+    if violations and _HAS_SET_CONSTRAINT():
+        for c, v in zip(spec.constraints, violations, strict=True):
+            trial.set_constraint(c.text, v)  # optuna >= 5: the sampler reads them
     if not math.isfinite(value) or (not feasible and spec.sampler == "cmaes"):
         study.tell(trial, state=TrialState.PRUNED)
         return
@@ -548,3 +559,62 @@ def _figures(out: Path, spec: TuneSpec, study, trials: list) -> None:
     ax.set_title(f"Parameter importance for {spec.objective.text}")
     ax.grid(alpha=0.3, axis="x")
     _save(fig, out / "importance.png")
+
+
+# ------------------------------------------------------------------------------- make tune
+def report(folders: list[Path], sweep: Path | None = None) -> str:
+    """Markdown: per tuned controller, its file's gains against the tuned gains (and, for the
+    paper's controller, the best point of a gain sweep), with ITAE, max_ss_error and
+    tau_variation of each."""
+    from fjm_cli.simulation import simulate
+    from fjm_cli.sweep import read_results
+
+    head = ["controller", "gains", "k1", "k2", "k3", "k4", "itae", "max_ss_error", "tau_variation"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def line(name: str, what: str, g: dict, m: dict) -> str:
+        cells = [name, what, *(f"{g[k]:.4g}" for k in ("k1", "k2", "k3", "k4"))]
+        cells += [
+            "-" if m.get(k) is None else f"{m[k]:.4g}"
+            for k in ("itae", "max_ss_error", "tau_variation")
+        ]
+        return "| " + " | ".join(cells) + " |"
+
+    for folder in folders:
+        manifest = load_yaml((folder / TUNE).read_text())
+        base = manifest["base"]
+        name = base["name"]
+        m0 = simulate(base, record=False).metrics
+        lines.append(line(name, "its file's", base["controller"]["gains"], m0))
+        best = load_yaml((folder / "best.yaml").read_text())
+        text = (folder / "best.yaml").read_text().splitlines()[1]
+        m1 = json.loads(text.split(": ", 1)[1])
+        lines.append(
+            line(name, f"tuned ({manifest['tune']['sampler']})", best["controller"]["gains"], m1)
+        )
+        if sweep is not None and (sweep / "sweep.yaml").exists():
+            sm, rows = read_results(sweep)
+            kind = base["controller"].get("kind", "neural")
+            net = base["controller"].get("approximator", {}).get("kind")
+            mine = [
+                r
+                for r in rows
+                if r["status"] == "ok"
+                and kind == sm["base"]["controller"].get("kind", "neural")
+                and r.get("controller.approximator.kind", net) == net
+            ]
+            if mine:
+                r = min(mine, key=lambda r: r["itae"])
+                g = r["controller.gains.*"]
+                n = r.get("controller.adaptation.leakage")
+                where = f"best of sweep {sweep.name} (k1..k4 together"
+                where += f", leakage n = {n:g})" if n is not None else ")"
+                lines.append(line(name, where, dict.fromkeys(("k1", "k2", "k3", "k4"), g), r))
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":  # make tune: python -m fjm_cli.tune SWEEP_DIR TUNE_DIR...
+    import sys
+
+    sweep_dir, *tuned = sys.argv[1:]
+    print(report([Path(t) for t in tuned], Path(sweep_dir)), end="")
