@@ -371,7 +371,7 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
     feasible = all(v <= 0 for v in violations)
     trial.set_user_attr("feasible", feasible)
     trial.set_user_attr("constraints", violations or [0.0])
-    if violations and _HAS_SET_CONSTRAINT():
+    if violations and spec.sampler == "tpe" and _HAS_SET_CONSTRAINT():
         for c, v in zip(spec.constraints, violations, strict=True):
             trial.set_constraint(c.text, v)  # optuna >= 5: the sampler reads them
     if not math.isfinite(value) or (not feasible and spec.sampler == "cmaes"):

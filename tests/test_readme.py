@@ -8,6 +8,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -56,8 +57,17 @@ def workdir(tmp_path_factory) -> Path:
     return d
 
 
-def test_every_console_command_runs_as_written(workdir):
+def test_every_console_command_runs_as_written(workdir, monkeypatch):
+    """Each `fjm ...` line through the same typer app the `fjm` script runs (in-process, to
+    spare an interpreter start per line), from a checkout-like folder."""
+    from typer.testing import CliRunner
+
+    from fjm_cli.cli.main import app
+
+    monkeypatch.chdir(workdir)
+    runner = CliRunner()
     cmds = commands()
+    took = []
     assert len(cmds) >= 12
     for cmd, code in cmds:
         argv = shlex.split(cmd)
@@ -68,13 +78,11 @@ def test_every_console_command_runs_as_written(workdir):
             assert out.returncode == 0, (cmd, out.stderr)
             continue
         assert argv[0] == "fjm", cmd
-        out = subprocess.run(
-            [sys.executable, "-m", "fjm_cli.cli.main", *argv[1:]],
-            cwd=workdir,
-            capture_output=True,
-            text=True,
-        )
-        assert out.returncode == code, (cmd, out.stdout[-2000:], out.stderr[-2000:])
+        t0 = time.monotonic()
+        res = runner.invoke(app, argv[1:])
+        assert res.exit_code == code, (cmd, res.output[-3000:])
+        took.append((round(time.monotonic() - t0, 1), cmd[:60]))
+    print(sorted(took)[-5:])
 
 
 def test_the_yaml_example_is_a_valid_overlay(workdir):
