@@ -13,7 +13,7 @@ help:  ## list the targets
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv and install fjm with its dev tools

@@ -11,9 +11,10 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "simulate"]
+__all__ = ["__version__", "compare", "simulate", "sweep"]
 
 if TYPE_CHECKING:
+    from fjm_cli.api import compare, sweep
     from fjm_cli.simulation import simulate
 
 
@@ -22,4 +23,8 @@ def __getattr__(name: str) -> Any:  # lazy: `import fjm_cli` loads neither numba
         from fjm_cli.simulation import simulate
 
         return simulate
+    if name in {"compare", "sweep"}:
+        from fjm_cli import api
+
+        return getattr(api, name)
     raise AttributeError(name)

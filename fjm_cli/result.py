@@ -49,6 +49,38 @@ class SimResult:
             f"{', ' + shown if shown else ''})"
         )
 
+    def to_pandas(self):
+        """The signals as a pandas DataFrame indexed by time [s]; units in ``df.attrs``."""
+        import pandas as pd
+
+        df = pd.DataFrame(
+            {k: v for k, v in self.signals.items() if k != "time"},
+            index=pd.Index(self.time, name="time"),
+        )
+        df.attrs = {
+            "units": {k: self.units.get(k, "") for k in df.columns},
+            "name": self.name,
+            "status": self.status,
+            "metrics": dict(self.metrics),
+        }
+        return df
+
+    def to_xarray(self):
+        """The signals as an xarray Dataset: time as a coordinate, units and long names as
+        attributes (the layout of trace.h5), the metrics in ``ds.attrs``."""
+        import xarray as xr
+
+        from fjm_cli.trace import LONG_NAMES
+
+        def attrs(k: str) -> dict[str, str]:
+            return {"units": self.units.get(k, ""), "long_name": LONG_NAMES.get(k, k)}
+
+        time = xr.Variable("time", self.time, {**attrs("time"), "axis": "T"})
+        data = {k: xr.Variable("time", v, attrs(k)) for k, v in self.signals.items() if k != "time"}
+        meta = {"name": self.name, "status": self.status, "Conventions": "CF-1.8"}
+        meta.update({f"metric_{k}": v for k, v in self.metrics.items() if v is not None})
+        return xr.Dataset(data, coords={"time": time}, attrs=meta)
+
 
 def controller_label(experiment: dict[str, Any]) -> str:
     c = experiment.get("controller", {}) or {}

@@ -565,7 +565,7 @@ def _run_dask(todo, task, scheduler, record) -> None:
         from distributed import Client, as_completed
     except ImportError:
         raise SweepError(
-            "--executor dask needs dask.distributed: pip install 'fjm-cli[dask]'"
+            "--executor dask needs dask.distributed: pip install -e '.[dask]' in the checkout"
         ) from None
     if not scheduler:
         raise SweepError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")

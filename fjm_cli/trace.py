@@ -1,12 +1,15 @@
 """HDF5 traces: writer and reader of ``SimResult``.
 
-Layout (plain h5py can read it):
-    /time                 float64 (n,)   dimension scale, attrs: units
-    /signals/<name>       float64 (n,)   attrs: units; dimension 0 attached to /time
+Layout fjm-trace/2 (netCDF-4 / CF readable: ``xarray.open_dataset(path, engine="h5netcdf")``
+gives every signal against time; plain h5py reads it too):
+    /time                 float64 (n,)   dimension scale; units, long_name, standard_name, axis
+    /<signal>             float64 (n,)   units, long_name; dimension 0 attached to /time
     /metrics              group          attrs: one per metrics.json key (null -> NaN)
-    / (root attrs)        name, status, t_end, diverged_at, experiment_yaml, metrics_json,
-                          fjm_version, git_describe, created, format = "fjm-trace/1"
-Datasets are chunked and gzip-compressed.
+    / (root attrs)        Conventions = "CF-1.8", title, name, status, t_end, diverged_at,
+                          experiment_yaml, metrics_json, fjm_version, git_describe, created,
+                          format = "fjm-trace/2"
+Datasets are chunked and gzip-compressed. The reader also reads fjm-trace/1 (signals under
+/signals/, written before this version).
 """
 
 from __future__ import annotations
@@ -27,7 +30,23 @@ from fjm_cli.config import dump_yaml, load_yaml
 from fjm_cli.provenance import stamp
 from fjm_cli.result import SimResult
 
-FORMAT = "fjm-trace/1"
+FORMAT = "fjm-trace/2"
+FORMATS = ("fjm-trace/1", FORMAT)
+LONG_NAMES = {
+    "time": "time",
+    "q_l": "link angle",
+    "dq_l": "link angular velocity",
+    "q_r": "motor angle",
+    "dq_r": "motor angular velocity",
+    "q_ld": "desired link angle",
+    "e1": "tracking error q_l - q_ld",
+    "tau": "applied torque",
+    "tau_cmd": "commanded torque",
+    "d_link": "disturbance torque on the link",
+    "d_motor": "disturbance torque on the motor",
+    "alpha_hat": "estimate of 1/J",
+    "J_hat": "estimate of the motor inertia",
+}
 
 
 class TraceError(ValueError):
@@ -144,13 +163,13 @@ class TraceWriter:
             )
             self.datasets = []
             time = self.f.create_dataset("time", shape=(0,), maxshape=(None,), **opts)
-            time.attrs["units"] = columns[0][1]
+            time.attrs.update(units=columns[0][1], long_name="time", standard_name="time", axis="T")
             time.make_scale("time")
-            sig = self.f.create_group("signals")
             self.datasets.append(time)
             for name, units in columns[1:]:
-                ds = sig.create_dataset(name, shape=(0,), maxshape=(None,), **opts)
+                ds = self.f.create_dataset(name, shape=(0,), maxshape=(None,), **opts)
                 ds.attrs["units"] = units
+                ds.attrs["long_name"] = LONG_NAMES.get(name, name.replace("_", " "))
                 ds.dims[0].attach_scale(time)
                 self.datasets.append(ds)
         except BaseException as err:
@@ -175,6 +194,8 @@ class TraceWriter:
         try:
             f = self.f
             f.attrs["format"] = FORMAT
+            f.attrs["Conventions"] = "CF-1.8"
+            f.attrs["title"] = f"fjm closed-loop run {result.name}: {result.status}"
             for k, v in stamp().items():
                 f.attrs[k] = v
             f.attrs["name"] = result.name
@@ -270,15 +291,19 @@ def _read(path: Path) -> SimResult:
     if not h5py.is_hdf5(path):
         raise TraceError(f"{path}: not an HDF5 file (truncated, corrupt or another format)")
     with h5py.File(path, "r") as f:
-        if _str(f.attrs.get("format", "")) != FORMAT:
+        fmt = _str(f.attrs.get("format", ""))
+        if fmt not in FORMATS:
             raise TraceError(f"{path}: not an fjm trace (format {f.attrs.get('format')!r})")
-        missing = [n for n in REQUIRED if f"signals/{n}" not in f]
+        group = f["signals"] if fmt == "fjm-trace/1" and "signals" in f else f
+        missing = [n for n in REQUIRED if n not in group]
         if "time" not in f or missing:
             raise TraceError(f"{path}: incomplete trace, missing {', '.join(missing or ['time'])}")
         signals = {"time": f["time"][()]}
         units = {"time": _str(f["time"].attrs["units"])}
         n = len(signals["time"])
-        for name, ds in f["signals"].items():
+        for name, ds in group.items():
+            if name == "time" or not isinstance(ds, h5py.Dataset):
+                continue
             signals[name] = ds[()]
             if signals[name].shape != (n,):
                 raise TraceError(

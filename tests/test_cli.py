@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 import yaml
 from conftest import LIU_RBF, PAPER_CNN, short
@@ -226,11 +227,56 @@ def test_trace_layout_is_plain_hdf5(tmp_path, cnn):
     assert invoke("run", cnn, "--out", out, "-q").exit_code == 0
     with h5py.File(out / "trace.h5", "r") as f:
         assert f["time"].attrs["units"] == "s"
-        assert f["signals/q_l"].attrs["units"] == "rad"
-        assert f["signals/q_l"].dims[0][0].name == "/time"
-        assert f["signals/tau"].compression == "gzip" and f["signals/tau"].chunks
+        assert f["q_l"].attrs["units"] == "rad"
+        assert f["q_l"].dims[0][0].name == "/time"
+        assert f["tau"].compression == "gzip" and f["tau"].chunks
         assert yaml.safe_load(f.attrs["experiment_yaml"])["name"] == "paper-cnn"
         assert f.attrs["fjm_version"] and f.attrs["created"]
+        assert f.attrs["format"] == "fjm-trace/2" and f.attrs["Conventions"] == "CF-1.8"
+
+
+def test_trace_opens_in_xarray_with_time_and_units(tmp_path, cnn):
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    out = tmp_path / "run"
+    assert invoke("run", cnn, "--out", out, "-q").exit_code == 0
+    from fjm_cli.trace import read_trace
+
+    r = read_trace(out / "trace.h5")
+    with xr.open_dataset(out / "trace.h5", engine="h5netcdf") as ds:
+        assert list(ds.coords) == ["time"] and ds.time.attrs["units"] == "s"
+        assert set(ds.data_vars) == set(r.signals) - {"time"}
+        for name in ds.data_vars:
+            assert ds[name].dims == ("time",) and ds[name].attrs["units"] == r.units[name]
+            np.testing.assert_array_equal(ds[name].values, r[name])
+        assert ds.attrs["Conventions"] == "CF-1.8"
+
+
+def test_old_traces_still_read_and_plot(tmp_path, cnn):
+    """fjm-trace/1 kept the signals under /signals/: the reader and fjm plot take it."""
+    out = tmp_path / "run"
+    assert invoke("run", cnn, "--out", out, "-q").exit_code == 0
+    old = tmp_path / "old" / "trace.h5"
+    old.parent.mkdir()
+    with h5py.File(out / "trace.h5", "r") as src, h5py.File(old, "w") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        dst.attrs["format"] = "fjm-trace/1"
+        t = dst.create_dataset("time", data=src["time"][()])
+        t.attrs["units"] = "s"
+        t.make_scale("time")
+        g = dst.create_group("signals")
+        for name, ds in src.items():
+            if isinstance(ds, h5py.Dataset) and name != "time":
+                d = g.create_dataset(name, data=ds[()])
+                d.attrs["units"] = ds.attrs["units"]
+                d.dims[0].attach_scale(t)
+    from fjm_cli.trace import read_trace
+
+    a, b = read_trace(out / "trace.h5"), read_trace(old)
+    assert a.signals.keys() == b.signals.keys() and a.metrics == b.metrics
+    r = invoke("plot", old)
+    assert r.exit_code == 0 and (old.parent / "fig4_tracking_error.png").exists()
 
 
 def test_validate_prints_the_resolved_experiment(cnn):

@@ -534,7 +534,7 @@ def test_plot_on_a_damaged_trace_is_one_line(tmp_path, trace, damage):
         trace.write_bytes(data[:2000] + bytes(b ^ 0xFF for b in data[2000:6000]) + data[6000:])
     elif damage == "missing":
         with h5py.File(trace, "a") as f:
-            del f["signals/e1"]
+            del f["e1"]
     else:
         trace.write_text("not a trace\n")
     r = invoke("plot", trace, "--out", tmp_path / "figs")

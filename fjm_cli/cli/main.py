@@ -16,11 +16,11 @@ from fjm_cli.cli.validate import validate
 app = typer.Typer(
     name="fjm",
     help="Adaptive neural-network backstepping control of a flexible-joint manipulator: run, "
-    "compare, sweep and plot experiments described in YAML files.\n\n"
+    "compare, sweep, tune and plot experiments described in YAML files.\n\n"
     "Exit codes: 0 finished, 1 diverged, 2 invalid input, 3 comparison gate failed, "
     "4 the environment failed (permission, disk full, unreadable file).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )

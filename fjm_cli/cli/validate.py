@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from fjm_cli.cli.common import OverlayOption, SetOption, invalid_input_exits, out_console
+from fjm_cli.cli.common import OverlayOption, SetOption, invalid_input_exits
 
 
 def validate(
@@ -23,5 +23,6 @@ def validate(
 
     with invalid_input_exits():
         exp = load_experiment(experiment, set_ or [], overlay)
-    out_console.print(dump_yaml(exp.to_dict()), highlight=False, markup=False, end="")
-    out_console.print(f"# valid; digest {exp.digest()}", highlight=False, markup=False)
+    # plain text, never wrapped or styled: `fjm validate X > resolved.yaml` is valid YAML
+    typer.echo(dump_yaml(exp.to_dict()), nl=False)
+    typer.echo(f"# valid; digest {exp.digest()}")

@@ -1,0 +1,50 @@
+"""The Python face beside ``simulate``: comparisons and sweeps that return pandas DataFrames.
+
+import fjm_cli
+df = fjm_cli.compare("configs/paper/cnn.yaml", "configs/paper/rbf-liu.yaml")
+grid = fjm_cli.sweep("configs/paper/cnn.yaml", ["controller.gains.*=0.5:3.0:6"], "out/")
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def compare(
+    *experiments: str | Path | dict[str, Any],
+    overlays: list[str | Path] | None = None,
+    sets: list[str] | None = None,
+    same_terms: bool = True,
+):
+    """Run experiments on equal terms (the same plant, reference and simulation unless
+    ``same_terms=False``) and return the comparison table of ``fjm compare`` as a DataFrame
+    indexed by experiment name. Nothing is written."""
+    import pandas as pd
+
+    from fjm_cli.config import load_experiment, validate
+    from fjm_cli.runs import check_comparable, rows_of, table
+    from fjm_cli.simulation import simulate
+
+    exps = []
+    for e in experiments:
+        if isinstance(e, dict):
+            exps.append(("<dict>", validate(e)))
+        else:
+            exps.append((str(e), load_experiment(e, sets or [], overlays)))
+    check_comparable(exps, same_terms=same_terms)
+    results = [simulate(e, record=False) for _, e in exps]
+    header, body = table(rows_of(results))
+    return pd.DataFrame(body, columns=header).set_index("experiment")
+
+
+def sweep(experiment: str | Path, params: list[str], out: str | Path, **options: Any):
+    """``fjm sweep`` from Python (the options of ``fjm_cli.sweep.run_sweep``: jobs, random,
+    seed, overrides, overlays, ...): runs or continues the sweep into ``out`` and returns
+    results.csv as a DataFrame indexed by point."""
+    import pandas as pd
+
+    from fjm_cli.sweep import run_sweep
+
+    folder, _ = run_sweep(experiment, params, Path(out), **options)
+    return pd.read_csv(folder.results, index_col="point")
