@@ -60,8 +60,8 @@ sweep-order: $(STAMP)  ## Chebyshev order 1-6 x leakage
 SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
 
 scenarios: $(STAMP)  ## CNN, RBF and Liu's RBF under each scenario of configs/scenarios/
-	$(BIN)/python -m fjm_cli.scenarios --out results/scenarios \
-		configs/paper/cnn.yaml configs/paper/rbf.yaml configs/paper/rbf-liu.yaml -- $(SCENARIOS)
+	$(FJM) scenarios --out results/scenarios configs/paper/cnn.yaml configs/paper/rbf.yaml \
+		configs/paper/rbf-liu.yaml $(foreach s,$(SCENARIOS),--scenario $(s))
 
 robustness: $(STAMP)  ## robustness curves: stiffness drift amplitude 0-0.6, both networks
 	$(FJM) sweep configs/paper/cnn.yaml --overlay configs/scenarios/stiffness-drift.yaml \

@@ -746,9 +746,32 @@ def load_experiment(
     data = apply_overrides(data, overrides or [], source=str(path))
     source = " + ".join([str(path), *map(str, overlays or [])])
     exp = validate(data, source)
-    if exp.reported and (overlays or overrides):
-        exp = only_if_reported(exp, read_raw(path))
+    if overlays or overrides:
+        original = read_raw(path)
+        if exp.reported:
+            exp = only_if_reported(exp, original)
+        exp = named_for_what_it_is(exp, original, overrides or [])
     return exp
+
+
+def named_for_what_it_is(
+    exp: Experiment, original: dict[str, Any], overrides: list[str]
+) -> Experiment:
+    """A run whose controller --set or an overlay switched is named after it: the file's name
+    plus the new controller (paper-cnn with the RBF network is paper-cnn+rbf), unless the name
+    itself was set."""
+    from fjm_cli.result import controller_label
+
+    if any(o.split("=", 1)[0].strip() == "name" for o in overrides):
+        return exp
+    try:
+        before = controller_label(validate(original).to_dict())
+    except ExperimentError:
+        return exp
+    after = controller_label(exp.to_dict())
+    if before == after:
+        return exp
+    return exp.model_copy(update={"name": f"{exp.name}+{after}"[:80]})
 
 
 def only_if_reported(exp: Experiment, original: dict[str, Any]) -> Experiment:

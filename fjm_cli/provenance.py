@@ -1,4 +1,5 @@
-"""What produced a file: fjm version, git describe, creation time."""
+"""What produced a file: fjm version, git describe, creation time, the versions of Python,
+numpy and numba, and the command line (with its overrides)."""
 
 from __future__ import annotations
 
@@ -31,3 +32,44 @@ def stamp() -> dict[str, str]:
         "git_describe": git_describe() or "",
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
+
+
+def command_line() -> str:
+    """The command as typed (``fjm ...``), when fjm runs as a command."""
+    import shlex
+    import sys
+
+    argv = list(sys.argv)
+    if not argv or not argv[0]:
+        return ""
+    name = Path(argv[0]).name
+    if name in {"fjm", "__main__.py", "main.py"} or name.startswith("fjm"):
+        argv[0] = "fjm"
+    return shlex.join(argv)
+
+
+def provenance() -> dict[str, str]:
+    """Everything that says what produced a result (for metrics.json, config.yaml and
+    sweep.yaml)."""
+    import platform
+
+    import numpy
+
+    try:
+        import numba
+
+        numba_version = numba.__version__
+    except ImportError:  # pragma: no cover
+        numba_version = ""
+    return {
+        **stamp(),
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "numba": numba_version,
+        "command": command_line(),
+    }
+
+
+def yaml_header(prov: dict[str, str]) -> str:
+    """The provenance as YAML comments (config.yaml stays a valid experiment file)."""
+    return "".join(f"# {k}: {v}\n" for k, v in prov.items() if v)

@@ -27,11 +27,35 @@ def default_run_dir(exp: Experiment, root: Path = Path("results")) -> Path:
     return root / f"{exp.name}-{exp.digest()}"
 
 
-def write_run_files(folder: Path, result: SimResult) -> None:
+def write_run_files(folder: Path, result: SimResult, trace: bool = True) -> None:
+    """metrics.json (with a ``provenance`` entry), config.yaml (provenance as comments) and,
+    unless already streamed, trace.h5."""
+    from fjm_cli.provenance import provenance, yaml_header
+
     folder.mkdir(parents=True, exist_ok=True)
-    write_trace(folder / TRACE, result)
-    write_text(folder / METRICS, json.dumps(result.metrics, indent=2) + "\n")
-    write_text(folder / CONFIG, dump_yaml(result.experiment))
+    if trace:
+        write_trace(folder / TRACE, result)
+    prov = provenance()
+    write_text(
+        folder / METRICS, json.dumps({**result.metrics, "provenance": prov}, indent=2) + "\n"
+    )
+    write_text(folder / CONFIG, yaml_header(prov) + dump_yaml(result.experiment))
+
+
+def cached_run(exp: Experiment, out: Path) -> dict[str, Any] | None:
+    """The metrics of ``out`` if it is fjm's complete run folder of exactly ``exp``."""
+    from fjm_cli.atomic import is_fjm_folder
+    from fjm_cli.config import load_yaml
+
+    files = [out / f for f in (TRACE, METRICS, CONFIG)]
+    if not (out.is_dir() and is_fjm_folder(out) and all(f.is_file() for f in files)):
+        return None
+    try:
+        same = load_yaml((out / CONFIG).read_text()) == exp.to_dict()
+        metrics = json.loads((out / METRICS).read_text())
+    except (OSError, ValueError):
+        return None
+    return metrics if same and metrics.get("status") in {"ok", "diverged"} else None
 
 
 def simulate_to_trace(exp: Experiment, path: Path, progress: ProgressFn | None = None) -> SimResult:
@@ -54,8 +78,7 @@ def run_to_dir(
     """Simulate and write trace.h5, metrics.json and config.yaml; all or nothing."""
     with staged_dir(out, force) as tmp:
         result = simulate_to_trace(exp, tmp / TRACE, progress)
-        write_text(tmp / METRICS, json.dumps(result.metrics, indent=2) + "\n")
-        write_text(tmp / CONFIG, dump_yaml(result.experiment))
+        write_run_files(tmp, result, trace=False)
     return result
 
 

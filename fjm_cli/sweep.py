@@ -353,8 +353,10 @@ class SweepFolder:
             ):
                 raise SweepError(f"{self.folder}: not empty and not a sweep folder")
             self.lock()
+            from fjm_cli.provenance import provenance
+
             write_manifest(self.folder, "sweep")
-            write_text(spec_file, dump_yaml(self.manifest()))
+            write_text(spec_file, dump_yaml({**self.manifest(), "provenance": provenance()}))
         return self._load_rows(points)
 
     def _load_rows(self, points: Points | None = None) -> dict[int, dict[str, str]]:

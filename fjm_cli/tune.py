@@ -279,7 +279,9 @@ def run_tune(
     jobs = min(jobs or os.cpu_count() or 1, os.cpu_count() or 1)
     out = Path(out)
     sf = SweepFolder(out, spec.sweep_spec, base, source)
-    manifest = {"base": base, "source": source, "tune": spec.to_dict()}
+    from fjm_cli.provenance import provenance
+
+    manifest = {"base": base, "source": source, "tune": spec.to_dict(), "provenance": provenance()}
     _prepare(out, manifest, sf)
     try:
         optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -261,8 +261,11 @@ def test_sigterm_is_like_ctrl_c_and_stale_staging_is_cleaned(tmp_path):
     time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143 and "terminated" in err and "Traceback" not in err
-    assert not _staging(tmp_path) and not out.exists()
+    assert proc.returncode == 143 and "terminated" in err and "Traceback" not in err, (
+        proc.returncode,
+        err[-3000:],
+    )
+    assert not _staging(tmp_path) and not out.exists(), list(tmp_path.iterdir())
     proc = _long_run(tmp_path, out)  # SIGKILL leaves the staging folder behind ...
     wait_until(lambda: _staging(tmp_path))
     proc.kill()
@@ -270,7 +273,7 @@ def test_sigterm_is_like_ctrl_c_and_stale_staging_is_cleaned(tmp_path):
     assert _staging(tmp_path)
     short_exp = write(tmp_path / "short.yaml", TINY)
     r = invoke("run", short_exp, "--out", out, "-q")  # ... and the next run removes it
-    assert r.exit_code == 0 and not _staging(tmp_path)
+    assert r.exit_code == 0 and not _staging(tmp_path), (r.output, list(tmp_path.iterdir()))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])

@@ -49,6 +49,20 @@ ForceOption = Annotated[
     bool, typer.Option("--force", "-f", help="Replace a non-empty output folder.")
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
+JsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="Print the result (metrics and output folder) as one JSON document."
+    ),
+]
+
+
+def print_json(doc: dict[str, Any]) -> None:
+    import json
+
+    typer.echo(json.dumps(doc, indent=2, default=str))
+
+
 FormatOption = Annotated[
     str, typer.Option("--format", help="Figure format: png or pdf.", case_sensitive=False)
 ]

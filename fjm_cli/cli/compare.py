@@ -13,6 +13,7 @@ from fjm_cli.cli.common import (
     EXIT_OK,
     ForceOption,
     FormatOption,
+    JsonOption,
     LazyProgress,
     OutOption,
     OverlayOption,
@@ -23,6 +24,7 @@ from fjm_cli.cli.common import (
     fail,
     invalid_input_exits,
     out_console,
+    print_json,
 )
 
 
@@ -47,6 +49,7 @@ def compare(
     plots: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
     fmt: FormatOption = "png",
     quiet: QuietOption = False,
+    json_: JsonOption = False,
 ) -> None:
     """Run several experiments on equal terms; write comparison.csv, comparison.md, each run's
     files under runs/, and figures in the style of the paper's Fig. 1-4 plus torque, network
@@ -57,7 +60,7 @@ def compare(
     from fjm_cli.atomic import staged_dir
     from fjm_cli.config import load_experiment, read_raw
     from fjm_cli.metrics import METRIC_KEYS
-    from fjm_cli.runs import check_comparable, rows_of, write_comparison
+    from fjm_cli.runs import check_comparable, rows_of, table, write_comparison
     from fjm_cli.runs import gate as gate_check
     from fjm_cli.simulation import check_memory, simulate
 
@@ -102,16 +105,21 @@ def compare(
                 from fjm_cli.plotting import all_figures
 
                 all_figures(results, tmp, fmt)
-    if not quiet:
+    ok, reasons = gate_check(rows_of(results), gate_metrics) if gate_metrics else (True, [])
+    if json_:
+        header, body = table(rows_of(results))
+        rows = [dict(zip(header, line, strict=True)) for line in body]
+        gate_doc = {"metrics": gate_metrics, "passed": ok, "reasons": reasons}
+        print_json({"folder": str(out), "rows": rows, "gate": gate_doc if gate_metrics else None})
+    elif not quiet:
         typer.echo((out / "comparison.md").read_text())
         out_console.print(f"wrote {out}/", highlight=False)
     if gate_metrics:
-        ok, reasons = gate_check(rows_of(results), gate_metrics)
         if not ok:
             for r in reasons:
                 err_console.print(f"[bold red]gate failed:[/] {r}", highlight=False)
             raise typer.Exit(EXIT_GATE)
-        if not quiet:
+        if not quiet and not json_:
             out_console.print(
                 f"gate passed: {results[0].name} is lower than every other on "
                 f"{', '.join(gate_metrics)}",

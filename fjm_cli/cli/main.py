@@ -5,10 +5,12 @@ from __future__ import annotations
 import typer
 
 from fjm_cli import __version__
+from fjm_cli.cli.collect import collect
 from fjm_cli.cli.common import handle_sigterm
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
+from fjm_cli.cli.scenarios import scenarios
 from fjm_cli.cli.sweep import sweep
 from fjm_cli.cli.tune import tune
 from fjm_cli.cli.validate import validate
@@ -45,9 +47,11 @@ def main(
 app.command()(run)
 app.command()(compare)
 app.command()(sweep)
+app.command()(scenarios)
 app.command()(tune)
 app.command()(plot)
 app.command()(validate)
+app.command()(collect)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from fjm_cli.cli.common import (
     EXIT_DIVERGED,
     EXIT_OK,
     ForceOption,
+    JsonOption,
     LazyProgress,
     OutOption,
     OverlayOption,
@@ -19,6 +20,7 @@ from fjm_cli.cli.common import (
     invalid_input_exits,
     metrics_table,
     out_console,
+    print_json,
     step_progress,
 )
 
@@ -32,24 +34,39 @@ def run(
     out: OutOption = None,
     force: ForceOption = False,
     quiet: QuietOption = False,
+    json_: JsonOption = False,
 ) -> None:
     """Run one closed loop and write trace.h5, metrics.json and config.yaml.
 
     The output folder defaults to results/<name>-<hash of the resolved experiment>, so the same
-    experiment always lands in the same place. Exit 0 when the run finished, 1 when it diverged,
-    2 when the input was invalid.
+    experiment always lands in the same place; running it again is a cache hit that says so
+    (--force recomputes). Exit 0 when the run finished, 1 when it diverged, 2 when the input was
+    invalid, 4 when the environment failed.
 
     Example: fjm run configs/paper/cnn.yaml --set controller.gains.k1=2.0
     """
     from fjm_cli.config import load_experiment
-    from fjm_cli.runs import default_run_dir, run_to_dir
+    from fjm_cli.runs import cached_run, default_run_dir, run_to_dir
 
     with invalid_input_exits():
         exp = load_experiment(experiment, set_ or [], overlay)
         folder = out or default_run_dir(exp)
-        with LazyProgress(f"run {exp.name}") as bar:
-            result = run_to_dir(exp, folder, force, step_progress(bar))
-    if not quiet:
-        out_console.print(metrics_table(result.metrics, f"{exp.name}: {result.status}"))
-        out_console.print(f"wrote {folder}/", highlight=False)
-    raise typer.Exit(EXIT_OK if result.ok else EXIT_DIVERGED)
+        cached = None if force else cached_run(exp, folder)
+        if cached is None:
+            with LazyProgress(f"run {exp.name}") as bar:
+                metrics = run_to_dir(exp, folder, force, step_progress(bar)).metrics
+        else:
+            metrics = {k: v for k, v in cached.items() if k != "provenance"}
+    status = metrics["status"]
+    if json_:
+        print_json({"folder": str(folder), "cached": cached is not None, "metrics": metrics})
+    elif not quiet:
+        out_console.print(metrics_table(metrics, f"{exp.name}: {status}"))
+        if cached is not None:
+            out_console.print(
+                f"cached: {folder}/ already holds this experiment's run (--force recomputes)",
+                highlight=False,
+            )
+        else:
+            out_console.print(f"wrote {folder}/", highlight=False)
+    raise typer.Exit(EXIT_OK if status == "ok" else EXIT_DIVERGED)

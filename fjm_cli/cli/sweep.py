@@ -9,6 +9,7 @@ import typer
 
 from fjm_cli.cli.common import (
     EXIT_OK,
+    JsonOption,
     LazyProgress,
     OutOption,
     OverlayOption,
@@ -18,6 +19,7 @@ from fjm_cli.cli.common import (
     fail,
     invalid_input_exits,
     out_console,
+    print_json,
 )
 
 
@@ -56,6 +58,7 @@ def sweep(
     metric: Annotated[str, typer.Option(help="Metric of the summary and figures.")] = "itae",
     plots: Annotated[bool, typer.Option(help="Draw the sweep figure when done.")] = True,
     quiet: QuietOption = False,
+    json_: JsonOption = False,
 ) -> None:
     """Run every combination of the --param values; one row per point in DIR/results.csv.
 
@@ -127,7 +130,21 @@ def sweep(
                 written = []
                 if not quiet:
                     err_console.print(f"no figure: {err}", highlight=False)
-    if not quiet:
+    if json_:
+        print_json(
+            {
+                "folder": str(folder.folder),
+                "results": str(folder.results),
+                "points": prog.total,
+                "computed": prog.total - prog.skipped,
+                "resumed": prog.skipped,
+                "diverged": prog.diverged,
+                "errors": prog.errors,
+                "dropped": prog.dropped,
+                "figures": [str(w) for w in written],
+            }
+        )
+    elif not quiet:
         out_console.print(
             f"{prog.total} points: {prog.total - prog.skipped} computed, {prog.skipped} resumed, "
             f"{prog.diverged} diverged, {prog.errors} errors"
