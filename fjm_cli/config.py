@@ -656,11 +656,12 @@ def validate(data: Any, source: str = "<experiment>") -> Experiment:
 def read_text_file(path: str | Path, what: str = "experiment") -> str:
     """The text of a small input file, or an ExperimentError that says what is wrong with it.
     OS failures other than a missing file (permission, I/O) propagate as OSError (exit 4)."""
-    p = Path(path)
+    p = resolve_input(path)
     if p.is_dir():
         raise ExperimentError(f"{p}: is a folder, not {what} file")
     if not p.exists():
-        raise ExperimentError(f"{p}: no such {what} file")
+        hint = f"; shipped ones: {', '.join(shipped()[:6])}, ..." if shipped() else ""
+        raise ExperimentError(f"{p}: no such {what} file{hint}")
     size = p.stat().st_size
     if size > MAX_FILE_BYTES:
         raise ExperimentError(f"{p}: {size} bytes; {what} files are at most {MAX_FILE_BYTES} bytes")
@@ -671,6 +672,30 @@ def read_text_file(path: str | Path, what: str = "experiment") -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ExperimentError(f"{p}: not a text file (binary?); expected YAML") from None
+
+
+SHIPPED = Path(__file__).resolve().parent / "configs"
+
+
+def shipped() -> list[str]:
+    """The experiments and overlays installed with fjm, as ``fjm run`` takes them."""
+    if not SHIPPED.is_dir():
+        return []
+    return sorted(str(f.relative_to(SHIPPED).with_suffix("")) for f in SHIPPED.glob("*/*.yaml"))
+
+
+def resolve_input(path: str | Path) -> Path:
+    """``path`` if it exists, else a shipped file of that name (``paper/cnn`` is
+    configs/paper/cnn.yaml of the installed package), else ``path``."""
+    p = Path(path)
+    if p.exists() or p.is_absolute():
+        return p
+    in_configs = p.parts[:1] == ("configs",) and len(p.parts) > 1
+    for name in [p, Path(*p.parts[1:])] if in_configs else [p]:
+        for cand in (SHIPPED / name, SHIPPED / name.with_name(name.name + ".yaml")):
+            if cand.is_file():
+                return cand
+    return p
 
 
 def parse_yaml_file(path: str | Path, what: str = "experiment") -> Any:

@@ -12,6 +12,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
 from fjm_cli.atomic import atomic_path
 from fjm_cli.result import SimResult
@@ -36,6 +37,45 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def events(r: SimResult) -> list[tuple[float, str]]:
+    """(time, label) of what happens during a run: parameter steps and ramps, torque steps,
+    and the divergence."""
+    unc = r.experiment.get("uncertainty") or {}
+    out: list[tuple[float, str]] = []
+    for name, var in (unc.get("parameters") or {}).items():
+        for st in (var or {}).get("steps") or []:
+            out.append((st["time"], f"{name} {st['change']:+.0%}"))
+        for rp in (var or {}).get("ramps") or []:
+            out.append((rp["start"], f"{name} ramp"))
+    for ch, d in (unc.get("disturbances") or {}).items():
+        for st in (d or {}).get("steps") or []:
+            out.append((st["time"], f"{ch} torque step"))
+    if r.diverged_at is not None:
+        out.append((r.diverged_at, "diverged"))
+    return out
+
+
+def mark_events(ax, results: list[SimResult], text: bool = True) -> None:
+    """Vertical lines at each run's events (red for a divergence), labelled on top."""
+    seen = set()
+    for i, r in enumerate(results):
+        for t, what in events(r):
+            bad = what == "diverged"
+            ax.axvline(t, color=colour(i) if bad else "grey", lw=0.9, ls="-." if bad else ":")
+            if text and (t, what) not in seen:
+                seen.add((t, what))
+                ax.annotate(
+                    f"{r.name}: {what}" if bad else what,
+                    (t, 1.0),
+                    xycoords=("data", "axes fraction"),
+                    fontsize=6,
+                    rotation=90,
+                    ha="right",
+                    va="top",
+                    color="dimgrey",
+                )
+
+
 def _states(results: list[SimResult], out: Path, fmt: str, which: str) -> Path:
     names = {"link": ("q_l", "dq_l"), "motor": ("q_r", "dq_r")}[which]
     titles = {
@@ -51,6 +91,7 @@ def _states(results: list[SimResult], out: Path, fmt: str, which: str) -> Path:
         if sig == "q_l":
             ax.plot(results[0].time, results[0]["q_ld"], label="$q_{ld}$", **REF_STYLE)
         title, unit = titles[sig]
+        mark_events(ax, results, text=sig in {"q_l", "q_r"})
         ax.set_ylabel(f"{title} [{unit}]")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
@@ -88,6 +129,8 @@ def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Pat
             label=label(r),
         )
     ss = results[0].experiment.get("simulation", {}).get("steady_state_from")
+    mark_events(axes[0], results)
+    mark_events(axes[1], results, text=False)
     for ax in axes:
         if ss is not None:
             ax.axvline(ss, color="grey", lw=0.8, ls=":", label="steady state from")
@@ -101,13 +144,37 @@ def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Pat
 
 
 def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for i, r in enumerate(results):
-        ax.plot(r.time, r["tau"], color=colour(i), zorder=3 - 0.1 * i, lw=1.0, label=label(r))
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(r"control torque $\tau$ [N m]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    """The applied torque over the run and, below, a zoom on the last two reference periods
+    (a chattering torque fills the whole-run panel); the commanded torque dashed where an
+    actuator limit makes them differ."""
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5))
+    t_end = max(float(r.time[-1]) for r in results)
+    freq = (results[0].experiment.get("reference") or {}).get("frequency", 1.0) or 1.0
+    span = min(t_end, 2 * 2 * 3.141592653589793 / freq, 5.0)
+    for ax, zoom in zip(axes, (False, True), strict=True):
+        for i, r in enumerate(results):
+            t = r.time
+            sel = t >= t_end - span if zoom else slice(None)
+            ax.plot(
+                t[sel], r["tau"][sel], color=colour(i), zorder=3 - 0.1 * i, lw=0.9, label=label(r)
+            )
+            if "tau_cmd" in r.signals and abs(r["tau_cmd"] - r["tau"]).max() > 1e-12:
+                ax.plot(
+                    t[sel],
+                    r["tau_cmd"][sel],
+                    color=colour(i),
+                    lw=0.7,
+                    ls="--",
+                    alpha=0.7,
+                    label=f"{r.name}: commanded",
+                )
+        ax.set_ylabel(r"torque $\tau$ [N m]")
+        ax.grid(alpha=0.3)
+    mark_events(axes[0], results)
+    axes[0].set_title("applied torque over the run")
+    axes[1].set_title(f"zoom: the last {span:.3g} s")
+    axes[1].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, loc="upper right")
     return _save(fig, out / f"torque.{fmt}")
 
 
@@ -150,35 +217,92 @@ def networks(results: list[SimResult], out: Path, fmt: str = "png") -> Path | No
 
 
 def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path | None:
-    """The adapted parameters (alpha_hat, J_hat) and the weight norms of every run that has
-    them."""
+    """The adapted gain (alpha_hat, or 1/J_hat) on a log axis with the true 1/J marked, then
+    one panel per network with its weight norm, for every run that has them."""
     runs = [r for r in results if any(k in r.signals for k in ("alpha_hat", "J_hat", "W1_norm"))]
     if not runs:
         return None
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    nets = [j for j in (1, 2, 3) if any(f"W{j}_norm" in r.signals for r in runs)]
+    fig, axes = plt.subplots(
+        1 + len(nets), 1, figsize=(7, 2.3 * (1 + len(nets)) + 0.6), sharex=True, squeeze=False
+    )
+    axes = axes[:, 0]
     for r in runs:
         i = results.index(r)
         if "alpha_hat" in r.signals:
-            axes[0].plot(r.time, r["alpha_hat"], color=colour(i), lw=1.2,
-                         label=rf"$\hat\alpha$ {r.name}")  # fmt: skip
+            axes[0].plot(
+                r.time, r["alpha_hat"], color=colour(i), lw=1.2, label=rf"$\hat\alpha$ {r.name}"
+            )
         if "J_hat" in r.signals:
-            axes[0].plot(r.time, 1.0 / r["J_hat"], color=colour(i), lw=1.2, ls="--",
-                         label=rf"$1/\hat J$ {r.name}")  # fmt: skip
-        for j, ls in zip((1, 2, 3), ("-", "--", ":"), strict=True):
-            if f"W{j}_norm" in r.signals:
-                axes[1].plot(r.time, r[f"W{j}_norm"], color=colour(i), ls=ls, lw=1.0,
-                             label=f"$\\|\\hat W_{j}\\|$ {r.name}")  # fmt: skip
+            axes[0].plot(
+                r.time,
+                1.0 / r["J_hat"],
+                color=colour(i),
+                lw=1.2,
+                ls="--",
+                label=rf"$1/\hat J$ {r.name}",
+            )
+        for ax, j in zip(axes[1:], nets, strict=True):
+            if f"W{j}_norm" in r.signals:  # floored: a norm of exactly 0 has no log
+                ax.plot(
+                    r.time, np.maximum(r[f"W{j}_norm"], 1e-6), color=colour(i), lw=1.0, label=r.name
+                )
     alpha_true = 1.0 / results[0].experiment.get("plant", {}).get("motor_inertia", float("nan"))
-    axes[0].axhline(alpha_true, label=r"true $\alpha = 1/J$", **REF_STYLE)
+    axes[0].axhline(alpha_true, label=rf"true $\alpha = 1/J$ = {alpha_true:.3g}", **REF_STYLE)
     axes[0].set_yscale("log")
-    axes[0].set_ylabel(r"$\hat\alpha$, $1/\hat J$ [1/(kg m$^2$)]")
-    axes[1].set_yscale("symlog", linthresh=1e-3)
-    axes[1].set_ylabel("weight norms [-]")
-    axes[1].set_xlabel("time [s]")
+    axes[0].set_ylabel(r"$\hat\alpha$, $1/\hat J$ [1/(kg m$^2$)]", fontsize=8)
+    names = {
+        1: "network 1 (E1, or the link residual)",
+        2: "network 2 (Delta2, or the motor residual)",
+        3: "network 3 (E2bar)",
+    }
+    for ax, j in zip(axes[1:], nets, strict=True):
+        ax.set_ylabel(rf"$\|\hat W_{j}\|$", fontsize=8)
+        ax.set_title(names[j], fontsize=8)
+        ax.set_yscale("log")
+    axes[-1].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2)
+        ax.legend(fontsize=7, ncol=2, loc="upper right")
     return _save(fig, out / f"adaptation.{fmt}")
+
+
+def comparison_bars(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
+    """The comparison table drawn: one panel per key metric, a bar per run (a log axis when
+    the values span more than 20x), diverged runs marked."""
+    keys = ("itae", "max_ss_error", "tau_variation", "control_energy")
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    for ax, k in zip(axes, keys, strict=True):
+        vals = [r.metrics.get(k) for r in results]
+        for i, (r, v) in enumerate(zip(results, vals, strict=True)):
+            if v is None or not v > 0:
+                ax.text(
+                    i,
+                    0.5,
+                    "diverged" if r.status != "ok" else "0",
+                    rotation=90,
+                    ha="center",
+                    va="center",
+                    transform=ax.get_xaxis_transform(),
+                    color="red" if r.status != "ok" else "black",
+                    fontsize=8,
+                )
+            else:
+                ax.bar(i, v, color=colour(i))
+        finite = [v for v in vals if v is not None and v > 0]
+        if finite and max(finite) > 20 * min(finite):
+            ax.set_yscale("log")  # a wide range: log, the bars start at the axis
+        else:
+            ax.set_ylim(0, 1.15 * max(finite, default=1.0))
+        ax.set_xlim(-0.6, len(results) - 0.4)
+        ax.set_xticks(
+            range(len(results)), [r.name for r in results], rotation=35, ha="right", fontsize=7
+        )
+        from fjm_cli.metric_names import METRIC_UNITS
+
+        ax.set_title(f"{k} [{METRIC_UNITS.get(k, '')}]", fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    return _save(fig, out / f"comparison_bars.{fmt}")
 
 
 def all_figures(results: list[SimResult], out: str | Path, fmt: str = "png") -> list[Path]:
@@ -196,5 +320,6 @@ def all_figures(results: list[SimResult], out: str | Path, fmt: str = "png") -> 
         torque(results, out, fmt),
         networks(results, out, fmt),
         adaptation(results, out, fmt),
+        comparison_bars(results, out, fmt) if len(results) > 1 else None,
     ]
     return [w for w in written if w is not None]

@@ -46,10 +46,12 @@ def scenarios(
     Example: fjm scenarios configs/paper/cnn.yaml configs/robust/cnn.yaml
     -S configs/scenarios/payload.yaml
     """
+    from fjm_cli.config import SHIPPED
     from fjm_cli.runs import to_markdown
     from fjm_cli.scenarios import run_scenarios
 
-    files = scenario or sorted(Path("configs/scenarios").glob("*.yaml"))
+    here = sorted(Path("configs/scenarios").glob("*.yaml"))
+    files = scenario or here or sorted((SHIPPED / "scenarios").glob("*.yaml"))
     if not files:
         raise fail("no scenario: give --scenario FILE (configs/scenarios/ holds none here)")
 
