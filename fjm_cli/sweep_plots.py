@@ -26,6 +26,38 @@ def _numeric(values: list[Any]) -> bool:
     return all(isinstance(v, int | float) for v in values if v is not None)
 
 
+def axis_label(path: str, base: dict[str, Any] | None = None) -> str:
+    """A swept parameter as an axis label: its field name and unit (from the experiment
+    schema's descriptions), e.g. ``k1`` or ``amplitude [rad]``; a.b.* and a+b are named as
+    such."""
+    import re
+
+    from fjm_cli.config import _model_at
+
+    parts = []
+    for one in path.split("+"):
+        keys = one.strip().split(".")
+        if keys[-1] == "*":
+            parts.append("k1..k4 (together)" if keys[-2] == "gains" else f"{keys[-2]} (all)")
+            continue
+        model = _model_at(keys[:-1], base or {})
+        field = model.model_fields.get(keys[-1]) if model is not None else None
+        desc = (field.description or "") if field is not None else ""
+        unit = re.search(r"\[([^\]]+)\]\s*$", desc)
+        name = (
+            keys[-1] if keys[-1] not in {"amplitude", "frequency", "phase"} else ".".join(keys[-2:])
+        )
+        parts.append(f"{name} [{unit[1]}]" if unit else name)
+    return " + ".join(parts)
+
+
+def _metric_label(metric: str) -> str:
+    from fjm_cli.metric_names import METRIC_UNITS
+
+    unit = METRIC_UNITS.get(metric)
+    return f"{metric} [{unit}]" if unit else metric
+
+
 def _fmt(v: Any) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
 
@@ -49,13 +81,15 @@ def sweep_figures(folder: Path, out: Path, fmt: str = "png", metric: str = "itae
         by_kind[kind_of(manifest, r)].append(r)
     if not numeric:
         raise ValueError(f"{folder}: no numeric swept parameter to plot against")
+    base = manifest.get("base") or {}
+    names = {lab: axis_label(lab, base) for lab in labels}
     if manifest["spec"].get("random") is not None:
-        return [_scatter(by_kind, numeric, metric, out, fmt)]
+        return [_scatter(by_kind, numeric, metric, out, fmt, names)]
     axes = numeric[:2]
     facets = [lab for lab in labels if lab not in (KIND, CONTROLLER_KIND) and lab not in axes]
     if len(axes) == 1:
-        return [_lines(by_kind, axes[0], facets, metric, out, fmt)]
-    return [_map(by_kind, axes, facets, metric, out, fmt)]
+        return [_lines(by_kind, axes[0], facets, metric, out, fmt, names)]
+    return [_map(by_kind, axes, facets, metric, out, fmt, names)]
 
 
 def _facet_values(by_kind, facets: list[str]) -> list[tuple]:
@@ -69,7 +103,7 @@ def _facet_title(facets: list[str], combo: tuple) -> str:
     )
 
 
-def _lines(by_kind, param: str, facets: list[str], metric: str, out: Path, fmt: str) -> Path:
+def _lines(by_kind, param, facets, metric, out: Path, fmt: str, names: dict[str, str]) -> Path:
     combos = _facet_values(by_kind, facets)
     if len(combos) * len(by_kind) > MAX_LINES:
         raise ValueError(
@@ -78,8 +112,9 @@ def _lines(by_kind, param: str, facets: list[str], metric: str, out: Path, fmt: 
         )
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     styles = ["o-", "s--", "^-.", "d:", "v-", "P--"]
-    top = [r[metric] for rs in by_kind.values() for r in rs if r["status"] == "ok" and r[metric]]
-    y_div = max(top) * 2 if top else 1.0
+    import matplotlib.transforms as mtransforms
+
+    top_edge = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
     for i, (kind, rs) in enumerate(sorted(by_kind.items())):
         for c, combo in enumerate(combos):
             sel = [r for r in rs if tuple(r[f] for f in facets) == combo]
@@ -91,18 +126,26 @@ def _lines(by_kind, param: str, facets: list[str], metric: str, out: Path, fmt: 
             y = [r[metric] if r["status"] == "ok" else math.nan for r in sel]
             ax.plot(x, y, styles[c % len(styles)], color=colour(i), label=name, ms=4)
             dx = [r[param] for r in sel if r["status"] == "diverged"]
-            if dx:
-                ax.plot(dx, [y_div] * len(dx), "x", color=colour(i), ms=9)
-    ax.set_xlabel(param)
-    ax.set_ylabel(metric)
+            if dx:  # no value to draw: marked on the top edge, outside the data
+                ax.plot(
+                    dx,
+                    [0.97] * len(dx),
+                    "x",
+                    color=colour(i),
+                    ms=9,
+                    transform=top_edge,
+                    clip_on=False,
+                )
+    ax.set_xlabel(names.get(param, param))
+    ax.set_ylabel(_metric_label(metric))
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    ax.set_title(f"{metric} against {param} (x at the top: diverged)")
+    ax.set_title(f"{metric} against {names.get(param, param)} (x on the top edge: diverged)")
     return _save(fig, out / f"sweep_{metric}.{fmt}")
 
 
-def _map(by_kind, params: list[str], facets: list[str], metric: str, out: Path, fmt: str):
+def _map(by_kind, params, facets, metric, out: Path, fmt: str, names: dict[str, str]):
     px, py = params
     kinds = sorted(by_kind)
     combos = _facet_values(by_kind, facets)
@@ -148,17 +191,25 @@ def _map(by_kind, params: list[str], facets: list[str], metric: str, out: Path, 
             for i, j in itertools.product(range(len(ys)), range(len(xs))):
                 mark = {"diverged": ("x", "red"), "error": ("!", "orange")}.get(status[i, j])
                 if mark:
-                    ax.text(j + 0.5, i + 0.5, mark[0], ha="center", va="center",
-                            color=mark[1], fontsize=12, fontweight="bold")  # fmt: skip
+                    ax.text(
+                        j + 0.5,
+                        i + 0.5,
+                        mark[0],
+                        ha="center",
+                        va="center",
+                        color=mark[1],
+                        fontsize=12,
+                        fontweight="bold",
+                    )
             ax.set_xticks(np.arange(len(xs)) + 0.5, [_fmt(v) for v in xs], rotation=45, fontsize=7)
             ax.set_yticks(np.arange(len(ys)) + 0.5, [_fmt(v) for v in ys], fontsize=7)
-            ax.set_xlabel(px)
-            ax.set_ylabel(py)
+            ax.set_xlabel(names.get(px, px))
+            ax.set_ylabel(names.get(py, py))
             n_ok, n_run = int(np.sum(status == "ok")), int(np.sum(status != ""))
             where = f"\n{_facet_title(facets, combo)}" if facets else ""
             ax.set_title(f"{kind}: bounded {n_ok}/{n_run} (x = diverged){where}", fontsize=10)
     if im is not None:
-        fig.colorbar(im, ax=axes.ravel().tolist(), label=metric)
+        fig.colorbar(im, ax=axes.ravel().tolist(), label=_metric_label(metric))
     fig.suptitle(f"Stability map: {metric}")
     path = out / f"stability_map_{metric}.{fmt}"
     with atomic_path(path) as tmp:
@@ -167,7 +218,7 @@ def _map(by_kind, params: list[str], facets: list[str], metric: str, out: Path, 
     return path
 
 
-def _scatter(by_kind, params: list[str], metric: str, out: Path, fmt: str) -> Path:
+def _scatter(by_kind, params, metric, out: Path, fmt: str, names: dict[str, str]) -> Path:
     """Random sweeps: points where they were drawn, never a grid."""
     kinds = sorted(by_kind)
     pairs = list(itertools.combinations(params, 2)) or [(params[0], metric)]
@@ -194,25 +245,41 @@ def _scatter(by_kind, params: list[str], metric: str, out: Path, fmt: str) -> Pa
                 top = max([r[metric] for r in ok], default=1.0) * 2
                 for s, (m, c) in {"diverged": ("x", "red"), "error": ("!", "orange")}.items():
                     if bad[s]:
-                        ax.scatter([r[px] for r in bad[s]], [top] * len(bad[s]), marker=m
-                                   if m == "x" else "$!$", color=c, s=40, label=s)  # fmt: skip
+                        ax.scatter(
+                            [r[px] for r in bad[s]],
+                            [top] * len(bad[s]),
+                            marker=m if m == "x" else "$!$",
+                            color=c,
+                            s=40,
+                            label=s,
+                        )
             else:
                 sc = ax.scatter(
-                    [r[px] for r in ok], [r[py] for r in ok], c=[r[metric] for r in ok],
-                    norm=norm, cmap="viridis", s=18,
-                )  # fmt: skip
+                    [r[px] for r in ok],
+                    [r[py] for r in ok],
+                    c=[r[metric] for r in ok],
+                    norm=norm,
+                    cmap="viridis",
+                    s=18,
+                )
                 for s, (m, c) in {"diverged": ("x", "red"), "error": ("$!$", "orange")}.items():
                     if bad[s]:
-                        ax.scatter([r[px] for r in bad[s]], [r[py] for r in bad[s]], marker=m,
-                                   color=c, s=40, label=s)  # fmt: skip
+                        ax.scatter(
+                            [r[px] for r in bad[s]],
+                            [r[py] for r in bad[s]],
+                            marker=m,
+                            color=c,
+                            s=40,
+                            label=s,
+                        )
             if any(bad.values()):
                 ax.legend(fontsize=7, loc="upper right")
-            ax.set_xlabel(px)
-            ax.set_ylabel(py)
+            ax.set_xlabel(names.get(px, px))
+            ax.set_ylabel(names.get(py, _metric_label(py)))
             ax.grid(alpha=0.3)
             ax.set_title(f"{kind}: {len(ok)}/{len(rs)} bounded", fontsize=10)
     if sc is not None:
-        fig.colorbar(sc, ax=axes.ravel().tolist(), label=metric)
+        fig.colorbar(sc, ax=axes.ravel().tolist(), label=_metric_label(metric))
     fig.suptitle(f"Random sweep: {metric}")
     path = out / f"sweep_scatter_{metric}.{fmt}"
     with atomic_path(path) as tmp:
