@@ -259,8 +259,10 @@ def heatmap(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_xticks(np.arange(len(cases)) + 0.5, cases, rotation=30, ha="right", fontsize=8)
     ax.set_yticks(np.arange(len(names)) + 0.5, names, fontsize=8)
     ax.invert_yaxis()
-    fig.colorbar(im, ax=ax, label="log10 max steady-state error [rad] (x = diverged)")
-    ax.set_title("Max steady-state error, controller x case (same settings everywhere)")
+    fig.colorbar(im, ax=ax, label="log10 max ss error [rad]")
+    ax.set_title(
+        "Max steady-state error, controller x case (x = diverged; same settings everywhere)"
+    )
     from fjm_cli.atomic import atomic_path
 
     with atomic_path(path) as tmp:

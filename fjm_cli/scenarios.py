@@ -52,4 +52,20 @@ def run_scenarios(
             on_scenario(sc.stem, results)
     write_text(out / "summary.csv", to_csv(header, body))
     write_text(out / "summary.md", to_markdown(header, body))
+    if plots:
+        from fjm_cli.robust_study import heatmap
+
+        cells = [dict(zip(header, b, strict=True)) for b in body]
+        rows = [
+            {
+                "controller": c["experiment"],
+                "group": "scenario",
+                "case": c["scenario"],
+                "status": c["status"],
+                "t_end": c["t_end"],
+                "max_ss_error": c["max_ss_error"],
+            }
+            for c in cells
+        ]
+        heatmap(rows, out / "heatmap_max_ss_error.png")
     return header, body
