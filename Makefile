@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune clean
+.PHONY: help install test test-floors lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -23,6 +23,18 @@ test: $(STAMP)  ## lint, unit tests and the CI gate of CNN against RBF
 	$(BIN)/ruff format --check fjm_cli tests bench
 	$(BIN)/python -m pytest -q
 	$(MAKE) --no-print-directory gate
+
+FLOORS := .venv-floors
+
+$(FLOORS)/.installed: pyproject.toml .ci/floors.txt
+	$(PYTHON) -m venv $(FLOORS)
+	$(FLOORS)/bin/python -m pip install --quiet --upgrade pip
+	$(FLOORS)/bin/python -m pip install --quiet -c .ci/floors.txt -e ".[dev,tune,data]"
+	@touch $@
+
+test-floors: $(FLOORS)/.installed  ## the tests at the declared dependency floors (.ci/floors.txt)
+	$(FLOORS)/bin/python -m pytest -q -x -p no:cacheprovider --ignore=tests/test_readme.py \
+		--ignore=tests/test_jit.py
 
 lint: $(STAMP)  ## ruff check
 	$(BIN)/ruff check fjm_cli tests bench

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from fjm_cli.cli.common import (
+    EXIT_ENVIRONMENT,
     EXIT_OK,
     LazyProgress,
     OutOption,
@@ -86,6 +87,10 @@ def tune(
     from fjm_cli.config import load_experiment
     from fjm_cli.tune import run_tune
 
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise fail("fjm tune needs optuna: pip install -e '.[tune]'", EXIT_ENVIRONMENT) from None
     if executor not in {"local", "dask"}:
         raise fail(f"--executor {executor!r}: expected local or dask")
     if jobs is not None and jobs < 1:
