@@ -211,3 +211,21 @@ def test_expressions_evaluate_as_written():
     assert e({"itae": 1.0, "tau_variation": 3.0, "max_ss_error": 0.5}) == pytest.approx(1.05)
     c = parse_constraint("max_abs_tau <= 0.5")
     assert c.violation({"max_abs_tau": 0.4}) < 0 < c.violation({"max_abs_tau": 0.6})
+
+
+def test_dask_executor_runs_the_trials(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        folder, prog = run_tune(
+            base_file(tmp_path),
+            ["controller.gains.k1=1.0..2.0"],
+            tmp_path / "t",
+            "itae",
+            trials=3,
+            seed=1,
+            executor="dask",
+            scheduler=cluster.scheduler_address,
+        )
+    assert prog.done == 3 and len(rows(folder)) == 3 and (folder / "best.yaml").is_file()
