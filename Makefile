@@ -46,9 +46,13 @@ bench: $(STAMP)  ## speed: compiled loop against solve_ivp, and sweep throughput
 	$(BIN)/python bench/bench_loop.py
 	$(BIN)/python bench/bench_sweep.py
 
-clean:  ## remove results and caches (keeps .venv)
-	rm -rf results/* .pytest_cache .ruff_cache
-	find . -name __pycache__ -prune -exec rm -rf {} +
+clean:  ## remove what fjm wrote under results/ (folders with its .fjm.json) and caches
+	$(PYTHON) -c "import pathlib, shutil; [shutil.rmtree(m.parent, ignore_errors=True) \
+		for m in sorted(pathlib.Path('results').rglob('.fjm.json'), key=lambda m: -len(m.parts))]"
+	find results -mindepth 1 -type d -empty -delete
+	rm -rf .pytest_cache .ruff_cache
+	find . -path ./.venv -prune -o -path ./.venv-floors -prune -o -name __pycache__ -prune \
+		-exec rm -rf {} +
 
 paper: $(STAMP)  ## reproduce the paper's comparison (CNN, like-for-like RBF, Liu's RBF) into results/paper/
 	$(FJM) compare configs/paper/cnn.yaml configs/paper/rbf.yaml configs/paper/rbf-liu.yaml \

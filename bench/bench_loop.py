@@ -171,6 +171,9 @@ def main() -> None:
     }
     dest = ROOT / "results" / "bench"
     dest.mkdir(parents=True, exist_ok=True)
+    from fjm_cli.atomic import write_manifest
+
+    write_manifest(dest, "bench")
     (dest / "loop.json").write_text(json.dumps(report, indent=2) + "\n")
 
 

@@ -43,6 +43,9 @@ def main() -> None:
     )
     print(f"target >= 12 points/s: {rate >= 12}")
     (ROOT / "results" / "bench").mkdir(parents=True, exist_ok=True)
+    from fjm_cli.atomic import write_manifest
+
+    write_manifest(ROOT / "results" / "bench", "bench")
     (ROOT / "results" / "bench" / "sweep.json").write_text(
         json.dumps(
             {

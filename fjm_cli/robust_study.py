@@ -122,7 +122,10 @@ def run_study(controllers: list[Path], scenarios: list[Path], out: Path, jobs: i
             rows.append(row)
             if (i + 1) % 25 == 0 or i + 1 == len(tasks):
                 print(f"{i + 1}/{len(tasks)} runs", file=sys.stderr, flush=True)
+    from fjm_cli.atomic import write_manifest
+
     out.mkdir(parents=True, exist_ok=True)
+    write_manifest(out, "robust-study")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
