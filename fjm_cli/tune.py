@@ -206,13 +206,13 @@ def _sampler(spec: TuneSpec, k: int):
     seed = spec.seed + k
     if spec.sampler == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    if not spec.constraints or _HAS_SET_CONSTRAINT():
+    if not spec.constraints or _has_set_constraint():
         return optuna.samplers.TPESampler(seed=seed)
     cons = lambda ft: ft.user_attrs.get("constraints", [0.0])  # noqa: E731 (optuna < 5)
     return optuna.samplers.TPESampler(seed=seed, constraints_func=cons)
 
 
-def _HAS_SET_CONSTRAINT() -> bool:
+def _has_set_constraint() -> bool:
     import optuna
 
     return hasattr(optuna.trial.Trial, "set_constraint")
@@ -373,7 +373,7 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
     feasible = all(v <= 0 for v in violations)
     trial.set_user_attr("feasible", feasible)
     trial.set_user_attr("constraints", violations or [0.0])
-    if violations and spec.sampler == "tpe" and _HAS_SET_CONSTRAINT():
+    if violations and spec.sampler == "tpe" and _has_set_constraint():
         for c, v in zip(spec.constraints, violations, strict=True):
             trial.set_constraint(c.text, v)  # optuna >= 5: the sampler reads them
     if not math.isfinite(value) or (not feasible and spec.sampler == "cmaes"):

@@ -117,6 +117,21 @@ def invalid_input_exits(on_interrupt: str = "") -> Iterator[None]:
         raise fail(f"{what}{'; ' + on_interrupt if on_interrupt else ''}", code) from None
 
 
+def checked_jobs(jobs: int | None, executor: str = "local") -> int | None:
+    """--jobs: at least 1 (exit 2 before anything is written), at most the cores of a local
+    pool (capped with a warning)."""
+    if jobs is not None and jobs < 1:
+        raise fail(f"--jobs {jobs}: needs at least 1 worker")
+    cores = os.cpu_count() or 1
+    if jobs is not None and jobs > cores and executor == "local":
+        err_console.print(
+            f"[yellow]warning:[/] --jobs {jobs} is more than the {cores} cores; using {cores}",
+            highlight=False,
+        )
+        return cores
+    return jobs
+
+
 def check_format(fmt: str) -> str:
     fmt = fmt.lower()
     if fmt not in {"png", "pdf"}:

@@ -15,6 +15,7 @@ from fjm_cli.cli.common import (
     OverlayOption,
     QuietOption,
     SetOption,
+    checked_jobs,
     err_console,
     fail,
     invalid_input_exits,
@@ -71,7 +72,6 @@ def sweep(
     """
     import hashlib
     import json
-    import os
 
     from fjm_cli.config import load_experiment
     from fjm_cli.metrics import METRIC_KEYS
@@ -82,15 +82,7 @@ def sweep(
         raise typer.BadParameter("expected local or dask", param_hint="--executor")
     if metric not in METRIC_KEYS:
         raise fail(f"--metric {metric!r}: unknown metric; choose from {', '.join(METRIC_KEYS)}")
-    if jobs is not None and jobs < 1:
-        raise fail(f"--jobs {jobs}: needs at least 1 worker")
-    cores = os.cpu_count() or 1
-    if jobs is not None and jobs > cores and executor == "local":
-        err_console.print(
-            f"[yellow]warning:[/] --jobs {jobs} is more than the {cores} cores; using {cores}",
-            highlight=False,
-        )
-        jobs = cores
+    jobs = checked_jobs(jobs, executor)
     resume = "finished points are kept: run the same command again to continue"
     with invalid_input_exits(on_interrupt=resume):
         exp = load_experiment(experiment, set_ or [], overlay)

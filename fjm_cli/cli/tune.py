@@ -15,7 +15,7 @@ from fjm_cli.cli.common import (
     OverlayOption,
     QuietOption,
     SetOption,
-    err_console,
+    checked_jobs,
     fail,
     invalid_input_exits,
     out_console,
@@ -82,7 +82,6 @@ def tune(
     """
     import hashlib
     import json
-    import os
 
     from fjm_cli.config import load_experiment
     from fjm_cli.tune import run_tune
@@ -93,15 +92,7 @@ def tune(
         raise fail("fjm tune needs optuna: pip install -e '.[tune]'", EXIT_ENVIRONMENT) from None
     if executor not in {"local", "dask"}:
         raise fail(f"--executor {executor!r}: expected local or dask")
-    if jobs is not None and jobs < 1:
-        raise fail(f"--jobs {jobs}: needs at least 1 worker")
-    cores = os.cpu_count() or 1
-    if jobs is not None and jobs > cores and executor == "local":
-        err_console.print(
-            f"[yellow]warning:[/] --jobs {jobs} is more than the {cores} cores; using {cores}",
-            highlight=False,
-        )
-        jobs = cores
+    jobs = checked_jobs(jobs, executor)
     resume = "finished trials are kept: run the same command again to continue"
     with invalid_input_exits(on_interrupt=resume):
         exp = load_experiment(experiment, set_ or [], overlay)
