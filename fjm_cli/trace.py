@@ -8,7 +8,8 @@ gives every signal against time; plain h5py reads it too):
     / (root attrs)        Conventions = "CF-1.8", title, name, status, t_end, diverged_at,
                           experiment_yaml, metrics_json, fjm_version, git_describe, created,
                           format = "fjm-trace/2"
-Datasets are chunked and gzip-compressed. The reader also reads fjm-trace/1 (signals under
+Datasets are chunked, gzip-compressed and fletcher32-checksummed; the file uses the HDF5 1.10
+format, whose metadata is checksummed too. The reader also reads fjm-trace/1 (signals under
 /signals/, written before this version).
 """
 
@@ -143,7 +144,9 @@ class TraceWriter:
         self.datasets: list[h5py.Dataset] = []
         self.file = _GuardedFile(self.tmp)
         try:
-            self.f = h5py.File(self.file, "w")
+            # the 1.10 format checksums its metadata and fletcher32 each chunk, so that a
+            # damaged file is an error on reading, not garbage or a hang of an older HDF5
+            self.f = h5py.File(self.file, "w", libver=("v110", "latest"))
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
@@ -160,6 +163,7 @@ class TraceWriter:
                 compression="gzip",
                 compression_opts=4,
                 shuffle=True,
+                fletcher32=True,
             )
             self.datasets = []
             time = self.f.create_dataset("time", shape=(0,), maxshape=(None,), **opts)
