@@ -80,8 +80,23 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, handled like Ctrl-C: the same clean-up, exit 128 + 15."""
 
 
+_TERMINATED = False
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
+    # The raise is lost if the signal lands in a __del__ or weakref callback (Python ignores
+    # exceptions there), so the flag is kept too and checked at every progress update.
+    global _TERMINATED
+    _TERMINATED = True
     raise Terminated()
+
+
+def check_terminated() -> None:
+    """Raise Terminated if a SIGTERM arrived whose exception Python swallowed."""
+    global _TERMINATED
+    if _TERMINATED:
+        _TERMINATED = False
+        raise Terminated()
 
 
 def handle_sigterm() -> None:
@@ -172,6 +187,7 @@ class LazyProgress:
             self.task = self.progress.add_task(self.description, total=total, extra=self.extra)
 
     def update(self, done: int, total: int, extra: str | None = None) -> None:
+        check_terminated()
         self._ensure(total)
         if self.progress is not None:
             fields = {} if extra is None else {"extra": extra}
