@@ -83,19 +83,29 @@ class Terminated(KeyboardInterrupt):
 _TERMINATED = False
 
 
-def _on_sigterm(signum: int, frame: object) -> None:
-    # The raise is lost if the signal lands in a __del__ or weakref callback (Python ignores
-    # exceptions there), so the flag is kept too and checked at every progress update.
+def _in_finalizer(frame: Any) -> bool:
+    """Whether the signal landed in a __del__ or a weakref callback, where Python would print
+    "Exception ignored" and drop a raised exception."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "__del__" or code.co_filename.endswith("weakref.py"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    # A raise is lost in a __del__ or weakref callback, so there the flag alone is set; it is
+    # checked at every progress update.
     global _TERMINATED
-    _TERMINATED = True
-    raise Terminated()
+    _TERMINATED = True  # stays set: a raise that Python swallowed is raised again at a check
+    if not _in_finalizer(frame):
+        raise Terminated()
 
 
 def check_terminated() -> None:
     """Raise Terminated if a SIGTERM arrived whose exception Python swallowed."""
-    global _TERMINATED
     if _TERMINATED:
-        _TERMINATED = False
         raise Terminated()
 
 
