@@ -53,7 +53,8 @@ class Uncertain(NamedTuple):
 
     param_terms: np.ndarray  # (n, 5) time-varying parameters
     torque_terms: np.ndarray  # (n, 5) disturbance torques
-    held: np.ndarray  # (N + 1, 6) or (0, 6): per-step noise and random torques
+    held: np.ndarray  # (rows, 6) or (0, 6): per-step noise and random torques, from step k0
+    held_k0: int  # the step of held[0] (the loop gets the rows of its chunk)
 
 
 class Scratch(NamedTuple):
@@ -119,14 +120,15 @@ def measure(
     z: np.ndarray,
     torque_terms: np.ndarray,
     held: np.ndarray,
+    k0: int,
     xm: np.ndarray,
 ) -> tuple[float, float]:
-    """xm = the state the controller sees (z[0:4] plus the noise held over step k); returns
-    the disturbance torques (d_link, d_motor) at stage time t."""
+    """xm = the state the controller sees (z[0:4] plus the noise held over step k, row k - k0
+    of ``held``); returns the disturbance torques (d_link, d_motor) at stage time t."""
     if held.shape[0] > 0:
         for i in range(4):
-            xm[i] = z[i] + held[k, i]
-        d_link, d_motor = held[k, 4], held[k, 5]
+            xm[i] = z[i] + held[k - k0, i]
+        d_link, d_motor = held[k - k0, 4], held[k - k0, 5]
     else:
         for i in range(4):
             xm[i] = z[i]
@@ -158,7 +160,7 @@ def closed_loop_rhs(
 
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns
     (tau, tau_cmd, d_link, d_motor)."""
-    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, xm)
+    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, xm)
     tau_cmd = ctl.control(c, z, xm, r, dz)
     if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
         tau = tau_hold
@@ -304,6 +306,7 @@ class LoopSystem:
     param_terms: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     torque_terms: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     held: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    held_k0: int = 0  # the step of held[0]
     K: np.ndarray = field(init=False)
     zs: np.ndarray = field(init=False)
     xm: np.ndarray = field(init=False)
@@ -320,7 +323,7 @@ class LoopSystem:
 
     @property
     def uncertain(self) -> Uncertain:
-        return Uncertain(self.param_terms, self.torque_terms, self.held)
+        return Uncertain(self.param_terms, self.torque_terms, self.held, self.held_k0)
 
     @property
     def scratch(self) -> Scratch:

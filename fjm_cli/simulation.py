@@ -103,8 +103,9 @@ def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, n
     return ctl.NoCtl(), np.zeros(0)
 
 
-def build(exp: Experiment) -> LoopSystem:
-    """The core closed loop of an experiment, with z(0) = [plant x(0), controller states]."""
+def build(exp: Experiment, held: bool = True) -> LoopSystem:
+    """The core closed loop of an experiment, with z(0) = [plant x(0), controller states].
+    With ``held=False`` the per-step random signals are left for ``simulate`` to stream."""
     p = exp.plant
     plant = PlantParams(
         p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.gravity, p.stiffness
@@ -133,7 +134,7 @@ def build(exp: Experiment) -> LoopSystem:
         z0,
         unc.param_terms(exp.uncertainty.parameters),
         unc.torque_terms(exp),
-        unc.held_signals(exp),
+        unc.held_signals(exp) if held else np.zeros((0, 6)),
     )
 
 
@@ -182,12 +183,9 @@ def record_rows(exp: Experiment, record: bool = True) -> int:
 
 
 def check_memory(exp: Experiment, trace_in_memory: bool) -> None:
-    """ExperimentError before allocating when the run would not fit in memory: the per-step
-    random signals (noise, random torques) and, unless streamed, the recorded trace."""
-    s = exp.simulation
-    need = 0
-    if unc.has_held_signals(exp):
-        need += (s.n_steps + 1) * 6 * 8
+    """ExperimentError before allocating when the recorded trace, unless streamed, would not
+    fit in memory."""
+    need = 0  # the per-step random signals are streamed chunk by chunk (uncertainty.HeldStream)
     rows = record_rows(exp)
     if trace_in_memory:
         need += rows * n_signals(exp) * 8
@@ -219,7 +217,8 @@ def simulate(
     """
     exp = as_experiment(experiment)
     check_memory(exp, trace_in_memory=sink is None and record)
-    loop = build(exp)
+    loop = build(exp, held=False)
+    stream = unc.HeldStream(exp) if unc.has_held_signals(exp) else None
     z = loop.z0.copy()
     s = exp.simulation
     n_steps = s.n_steps
@@ -234,6 +233,8 @@ def simulate(
     status, k, row0 = 0, 0, 0
     while k < n_steps and status == 0:
         stop = min(n_steps, k + CHUNK_STEPS)
+        if stream is not None:  # the random signals of steps k..stop-1
+            loop.held, loop.held_k0 = stream.rows(k, stop - 1), k
         status, k = loop.run(
             z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, buf, acc, row0=row0
         )
@@ -248,6 +249,8 @@ def simulate(
         state = "diverged"
         diverged_at: float | None = t_end
     else:
+        if stream is not None:
+            loop.held, loop.held_k0 = stream.rows(n_steps, n_steps), n_steps
         loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, buf, acc, row0)
         if n_steps % every == 0:
             out_rows.append(buf[:1])

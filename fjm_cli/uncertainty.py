@@ -126,6 +126,62 @@ def band_limited(n: int, std: float, bandwidth: float, dt: float, seed: int) -> 
     return x
 
 
+class HeldStream:
+    """The rows of ``held_signals(exp)`` chunk by chunk, the same numbers to the last bit, in
+    memory bounded by the chunk: each random sequence comes from its own generator, drawn in
+    order. A band-limited sequence starts at a value drawn after its n innovations, so a first
+    pass draws (and discards) them in chunks to reach it."""
+
+    CHUNK = 65_536
+
+    def __init__(self, exp: Experiment) -> None:
+        unc = exp.uncertainty
+        self.n = exp.simulation.n_steps + 1
+        self.dt = exp.simulation.dt
+        self.noise = unc.noise
+        self.randoms = [
+            (ch, getattr(unc.disturbances, name).random)
+            for ch, name in enumerate(("link", "motor"))
+            if getattr(unc.disturbances, name) is not None
+            and getattr(unc.disturbances, name).random is not None
+        ]
+        self.next = 0
+        self.rng_noise = np.random.default_rng(self.noise.seed) if self.noise else None
+        self.streams = []
+        for ch, r in self.randoms:
+            warm = np.random.default_rng(r.seed)
+            for start in range(0, self.n, self.CHUNK):
+                warm.standard_normal(min(self.CHUNK, self.n - start))
+            x0 = r.std * warm.standard_normal()
+            a = math.exp(-r.bandwidth * self.dt)
+            self.streams.append(
+                [ch, np.random.default_rng(r.seed), a, r.std, math.sqrt(1.0 - a * a), x0]
+            )
+
+    def rows(self, k0: int, k1: int) -> np.ndarray:
+        """Rows k0..k1 inclusive; calls must come in order (k0 = the previous k1 + 1)."""
+        if k0 != self.next:
+            raise ValueError(f"held rows asked out of order ({k0}, expected {self.next})")
+        m = k1 - k0 + 1
+        out = np.zeros((m, 6))
+        if self.noise is not None:
+            out[:, :4] = self.rng_noise.standard_normal((m, 4)) * np.asarray(self.noise.std)
+        for st in self.streams:
+            ch, rng, a, std, root, x = st
+            w = rng.standard_normal(m) * std * root  # the products of band_limited, in order
+            col = out[:, 4 + ch]
+            start = 0
+            if k0 == 0:
+                col[0] = x
+                start = 1
+            for i in range(start, m):  # the recursion of band_limited, continued
+                x = a * x + w[i]
+                col[i] = x
+            st[5] = x
+        self.next = k1 + 1
+        return out
+
+
 def has_held_signals(exp: Experiment) -> bool:
     """Whether the run draws per-step random signals (noise or random torques)."""
     unc = exp.uncertainty

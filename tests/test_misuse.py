@@ -354,6 +354,33 @@ def test_a_run_streams_its_trace_with_bounded_memory(tmp_path):
     assert big - small < 40 * 2**20, (small, big)
 
 
+def test_random_signals_are_streamed_with_bounded_memory(tmp_path):
+    """3,000,000 steps with noise and a random torque: the per-step signals (144 MB as one
+    array) are drawn chunk by chunk, so the run costs under 40 MB over a 30,000-step one."""
+    noisy = {
+        "noise": {"std": [1e-4, 0, 1e-4, 0], "seed": 1},
+        "disturbances": {"motor": {"random": {"std": 0.001, "seed": 2}}},
+    }
+
+    def peak(duration: float) -> int:
+        exp = write(
+            tmp_path / f"n{duration}.yaml",
+            {**short(PAPER_CNN, duration, dt=1e-5, record_every=100), "uncertainty": noisy},
+        )
+        code = (
+            "import resource, sys; from fjm_cli.cli.main import app; sys.argv = ['fjm', 'run', "
+            f"{str(exp)!r}, '--out', {str(tmp_path / ('n' + str(duration)))!r}, '-q']\n"
+            "try: app()\nexcept SystemExit as e: assert e.code in (0, 1), e.code\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        )
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return int(out.stdout.split()[-1]) * 1024
+
+    small, big = peak(0.3), peak(30.0)
+    assert big - small < 40 * 2**20, (small, big)
+
+
 def test_a_trace_that_cannot_fit_is_refused_before_running(tmp_path, base, other):
     huge = [
         "--set",

@@ -4,6 +4,7 @@ statistics, the nominal bit-for-bit identity, and the bad specs."""
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 
 import numpy as np
@@ -218,3 +219,38 @@ def test_bad_uncertainty_exits_2_on_the_command_line(tmp_path):
     r = CliRunner().invoke(app, ["run", str(src), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "uncertainty.noise.std" in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_streamed_random_signals_are_the_held_signals_chunk_by_chunk():
+    """simulate() draws the per-step random signals chunk by chunk (memory bounded whatever
+    the duration); they are held_signals() to the last bit, whatever the chunks."""
+    exp = validate(
+        with_unc(
+            short(PAPER_CNN, 1.0),
+            {
+                "noise": {"std": [1e-4, 1e-3, 1e-4, 1e-3], "seed": 3},
+                "disturbances": {
+                    "motor": {"random": {"std": 0.01, "bandwidth": 20.0, "seed": 7}},
+                    "link": {"random": {"std": 0.002, "seed": 2}},
+                },
+            },
+        )
+    )
+    full = unc.held_signals(exp)
+    stream = unc.HeldStream(exp)
+    bounds = [0, 1, 2, 777, 5000, exp.simulation.n_steps + 1]
+    got = np.vstack([stream.rows(a, b - 1) for a, b in itertools.pairwise(bounds)])
+    np.testing.assert_array_equal(got, full)
+    with pytest.raises(ValueError, match="out of order"):
+        unc.HeldStream(exp).rows(5, 10)
+    # the streamed run equals the loop on the whole array
+    from fjm_cli import metrics as mt
+    from fjm_cli.simulation import build
+
+    loop = build(exp)
+    z, n = loop.z0.copy(), exp.simulation.n_steps
+    rec = np.zeros((n + 1, len(loop.signals)))
+    acc = mt.new_accumulator()
+    assert loop.run(z, 0, n, exp.simulation.dt, n, 0.5, 1e6, rec, acc) == (0, n)
+    loop.observe(n, n * exp.simulation.dt, exp.simulation.dt, z, n, 0.5, rec, acc)
+    assert simulate(exp, record=False).metrics["itae"] == mt.finalize(acc)["itae"]
