@@ -7,6 +7,7 @@ a killed run are never partial). Running the same sweep again continues it.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import itertools
@@ -562,9 +563,11 @@ def _run_pool(todo, task, jobs, record) -> None:
             raise
 
 
-def _run_dask(todo, task, scheduler, record) -> None:
+@contextlib.contextmanager
+def dask_client(scheduler: str | None) -> Iterator[Any]:
+    """A dask.distributed Client on ``scheduler``, or a SweepError saying what is missing."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise SweepError(
             "--executor dask needs dask.distributed: pip install -e '.[dask]' in the checkout"
@@ -572,6 +575,13 @@ def _run_dask(todo, task, scheduler, record) -> None:
     if not scheduler:
         raise SweepError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
     with Client(scheduler, timeout="30s") as client:
+        yield client
+
+
+def _run_dask(todo, task, scheduler, record) -> None:
+    from distributed import as_completed
+
+    with dask_client(scheduler) as client:
         futures = {}
         for i, v in todo:
             fut = client.submit(task, i, v, pure=False)

@@ -340,12 +340,8 @@ def _count(prog: TuneProgress, trials: list, spec: TuneSpec) -> None:
     for t in trials:
         prog.diverged += t.user_attrs.get("status") == "diverged"
         prog.errors += t.user_attrs.get("status") == "error"
-    prog.best = _best_value(trials, spec)
-
-
-def _best_value(trials: list, spec: TuneSpec) -> float | None:
     best = _best(trials, spec)
-    return None if best is None else best.value
+    prog.best = None if best is None else best.value
 
 
 def _best(trials: list, spec: TuneSpec):
@@ -357,9 +353,9 @@ def _best(trials: list, spec: TuneSpec):
     return min(ok, key=lambda t: (t.value, t.number)) if ok else None
 
 
-def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
+def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> float | None:
     """Record a finished trial: COMPLETE with its objective, or PRUNED (diverged, invalid,
-    or, for CMA-ES, infeasible)."""
+    or, for CMA-ES, infeasible). Returns the objective if the trial may be the best."""
     from optuna.trial import TrialState
 
     keep = {k: row.get(k) for k in ("status", "t_end", "diverged_at", "error", *METRIC_KEYS)}
@@ -367,7 +363,7 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
         trial.set_user_attr(k, v)
     if row.get("status") != "ok":
         study.tell(trial, state=TrialState.PRUNED)
-        return
+        return None
     value = spec.objective(row)
     violations = [c.violation(row) for c in spec.constraints]
     feasible = all(v <= 0 for v in violations)
@@ -378,8 +374,9 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> None:
             trial.set_constraint(c.text, v)  # optuna >= 5: the sampler reads them
     if not math.isfinite(value) or (not feasible and spec.sampler == "cmaes"):
         study.tell(trial, state=TrialState.PRUNED)
-        return
+        return None
     study.tell(trial, value)
+    return value if feasible else None
 
 
 def _ask(study, spec: TuneSpec, k: int):
@@ -389,72 +386,78 @@ def _ask(study, spec: TuneSpec, k: int):
     return trial, params
 
 
-def _report(prog: TuneProgress, study, spec: TuneSpec, row: dict[str, Any], cb) -> None:
-    prog.done += 1
-    prog.diverged += row.get("status") == "diverged"
-    prog.errors += row.get("status") == "error"
-    prog.best = _best_value(_finished(study), spec)
-    if cb:
-        cb(prog)
+def _drive(study, spec: TuneSpec, task, width: int, submit, first_done, sf, prog, cb) -> None:
+    """Keep ``width`` trials in flight until the study has ``spec.trials`` finished ones:
+    ask, ``submit(task, number, values)``, and tell each of ``first_done(futures)``."""
+    pending: dict[Any, tuple] = {}
+    while prog.done < spec.trials or pending:
+        while len(pending) < width and prog.done + len(pending) < spec.trials:
+            trial, params = _ask(study, spec, prog.done + len(pending))
+            values = _values(spec, params)
+            pending[submit(task, trial.number, values)] = (trial, values)
+        for fut in first_done(list(pending)):
+            trial, values = pending.pop(fut)
+            row = fut.result()
+            value = _tell(study, trial, spec, row)
+            sf.append(trial.number, values, row)
+            prog.done += 1
+            prog.diverged += row.get("status") == "diverged"
+            prog.errors += row.get("status") == "error"
+            if value is not None and (prog.best is None or value < prog.best):
+                prog.best = value
+            if cb:
+                cb(prog)
+
+
+def _run_now(task, *args) -> Future:
+    fut: Future = Future()
+    fut.set_result(task(*args))
+    return fut
 
 
 def _tune_local(study, spec, task, jobs, sf, prog, cb) -> None:
-    if jobs == 1:
-        while prog.done < spec.trials:
-            trial, params = _ask(study, spec, prog.done)
-            row = task(trial.number, _values(spec, params))
-            _tell(study, trial, spec, row)
-            sf.append(trial.number, _values(spec, params), row)
-            _report(prog, study, spec, row, cb)
+    if jobs == 1:  # in this process, one trial at a time (the reproducible mode)
+        _drive(study, spec, task, 1, _run_now, lambda futs: futs, sf, prog, cb)
         return
     ctx = get_context("spawn")
     with ProcessPoolExecutor(
         jobs, mp_context=ctx, initializer=_warm_up, initargs=(os.getpid(),)
     ) as pool:
-        pending: dict[Future, tuple] = {}
         try:
-            while prog.done < spec.trials or pending:
-                while len(pending) < jobs and prog.done + len(pending) < spec.trials:
-                    trial, params = _ask(study, spec, prog.done + len(pending))
-                    values = _values(spec, params)
-                    pending[pool.submit(task, trial.number, values)] = (trial, values)
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    trial, values = pending.pop(fut)
-                    row = fut.result()
-                    _tell(study, trial, spec, row)
-                    sf.append(trial.number, values, row)
-                    _report(prog, study, spec, row, cb)
+            _drive(
+                study,
+                spec,
+                task,
+                jobs,
+                pool.submit,
+                lambda futs: wait(futs, return_when=FIRST_COMPLETED)[0],
+                sf,
+                prog,
+                cb,
+            )
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
 
 
 def _tune_dask(study, spec, task, scheduler, jobs, sf, prog, cb) -> None:
-    try:
-        from distributed import Client
+    from fjm_cli.sweep import dask_client
+
+    with dask_client(scheduler) as client:
         from distributed import wait as dwait
-    except ImportError:
-        raise TuneError(
-            "--executor dask needs dask.distributed: pip install -e '.[dask]'"
-        ) from None
-    if not scheduler:
-        raise TuneError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
-    with Client(scheduler, timeout="30s") as client:
+
         width = max(jobs, sum(client.nthreads().values()) or 1)
-        pending: dict = {}
-        while prog.done < spec.trials or pending:
-            while len(pending) < width and prog.done + len(pending) < spec.trials:
-                trial, params = _ask(study, spec, prog.done + len(pending))
-                values = _values(spec, params)
-                pending[client.submit(task, trial.number, values, pure=False)] = (trial, values)
-            done, _ = dwait(list(pending), return_when="FIRST_COMPLETED")
-            for fut in done:
-                trial, values = pending.pop(fut)
-                row = fut.result()
-                _tell(study, trial, spec, row)
-                sf.append(trial.number, values, row)
-                _report(prog, study, spec, row, cb)
+        _drive(
+            study,
+            spec,
+            task,
+            width,
+            lambda task, *args: client.submit(task, *args, pure=False),
+            lambda futs: dwait(futs, return_when="FIRST_COMPLETED").done,
+            sf,
+            prog,
+            cb,
+        )
 
 
 def _write_rows(sf: SweepFolder, spec: TuneSpec, study) -> None:

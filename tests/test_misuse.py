@@ -332,21 +332,27 @@ def test_output_respects_the_umask(tmp_path, base):
 
 
 # ------------------------------------------------------------------------- size before spending
+def peak_rss_of_run(exp: Path, out: Path, codes: tuple[int, ...] = (0,)) -> int:
+    """Peak RSS [bytes] of a fresh process that runs `fjm run EXP --out OUT -q` (through the
+    typer app, as the fjm script does) and exits with one of ``codes``."""
+    code = (
+        "import resource, sys; from fjm_cli.cli.main import app; sys.argv = ['fjm', 'run', "
+        f"{str(exp)!r}, '--out', {str(out)!r}, '-q']\n"
+        f"try: app()\nexcept SystemExit as e: assert e.code in {codes!r}, e.code\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return int(res.stdout.split()[-1]) * 1024
+
+
 def test_a_run_streams_its_trace_with_bounded_memory(tmp_path):
     """300,000 recorded rows (96 MB in memory) cost a streamed run no more than 40 MB of RSS
     over a 3,000-row run of the same process."""
 
     def peak(duration: float) -> int:
         exp = write(tmp_path / f"e{duration}.yaml", short(PAPER_CNN, duration, record_every=1))
-        code = (
-            "import resource, sys; from fjm_cli.cli.main import app; sys.argv = ['fjm', 'run', "
-            f"{str(exp)!r}, '--out', {str(tmp_path / str(duration))!r}, '-q']\n"
-            "try: app()\nexcept SystemExit as e: assert e.code == 0\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-        )
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
-        return int(out.stdout.split()[-1]) * 1024
+        return peak_rss_of_run(exp, tmp_path / str(duration))
 
     small, big = peak(0.3), peak(30.0)
     with h5py.File(tmp_path / "30.0" / "trace.h5") as f:
@@ -367,15 +373,7 @@ def test_random_signals_are_streamed_with_bounded_memory(tmp_path):
             tmp_path / f"n{duration}.yaml",
             {**short(PAPER_CNN, duration, dt=1e-5, record_every=100), "uncertainty": noisy},
         )
-        code = (
-            "import resource, sys; from fjm_cli.cli.main import app; sys.argv = ['fjm', 'run', "
-            f"{str(exp)!r}, '--out', {str(tmp_path / ('n' + str(duration)))!r}, '-q']\n"
-            "try: app()\nexcept SystemExit as e: assert e.code in (0, 1), e.code\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-        )
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
-        return int(out.stdout.split()[-1]) * 1024
+        return peak_rss_of_run(exp, tmp_path / f"n{duration}", codes=(0, 1))
 
     small, big = peak(0.3), peak(30.0)
     assert big - small < 40 * 2**20, (small, big)

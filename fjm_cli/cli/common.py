@@ -48,6 +48,12 @@ OutOption = Annotated[
 ForceOption = Annotated[
     bool, typer.Option("--force", "-f", help="Replace a non-empty output folder.")
 ]
+ExecutorOption = Annotated[
+    str, typer.Option(help="local (a process pool) or dask (a dask.distributed cluster).")
+]
+SchedulerOption = Annotated[
+    str | None, typer.Option(help="Dask scheduler address, e.g. tcp://10.0.0.1:8786.")
+]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
 JsonOption = Annotated[
     bool,

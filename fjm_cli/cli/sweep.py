@@ -9,11 +9,13 @@ import typer
 
 from fjm_cli.cli.common import (
     EXIT_OK,
+    ExecutorOption,
     JsonOption,
     LazyProgress,
     OutOption,
     OverlayOption,
     QuietOption,
+    SchedulerOption,
     SetOption,
     checked_jobs,
     err_console,
@@ -50,12 +52,8 @@ def sweep(
     save_traces: Annotated[
         bool, typer.Option(help="Write traces/point-NNNNN.h5 per point.")
     ] = False,
-    executor: Annotated[
-        str, typer.Option(help="local (a process pool) or dask (a dask.distributed cluster).")
-    ] = "local",
-    scheduler: Annotated[
-        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://10.0.0.1:8786.")
-    ] = None,
+    executor: ExecutorOption = "local",
+    scheduler: SchedulerOption = None,
     metric: Annotated[str, typer.Option(help="Metric of the summary and figures.")] = "itae",
     plots: Annotated[bool, typer.Option(help="Draw the sweep figure when done.")] = True,
     quiet: QuietOption = False,

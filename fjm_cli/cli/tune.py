@@ -10,10 +10,12 @@ import typer
 from fjm_cli.cli.common import (
     EXIT_ENVIRONMENT,
     EXIT_OK,
+    ExecutorOption,
     LazyProgress,
     OutOption,
     OverlayOption,
     QuietOption,
+    SchedulerOption,
     SetOption,
     checked_jobs,
     fail,
@@ -57,12 +59,8 @@ def tune(
     jobs: Annotated[
         int | None, typer.Option("--jobs", "-j", help="Trials in parallel (default: all cores).")
     ] = None,
-    executor: Annotated[
-        str, typer.Option(help="local (a process pool) or dask (a dask.distributed cluster).")
-    ] = "local",
-    scheduler: Annotated[
-        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://10.0.0.1:8786.")
-    ] = None,
+    executor: ExecutorOption = "local",
+    scheduler: SchedulerOption = None,
     set_: SetOption = None,
     overlay: OverlayOption = None,
     out: OutOption = None,
