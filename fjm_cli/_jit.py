@@ -19,8 +19,9 @@ from numba.core.errors import NumbaIRAssumptionWarning
 # cache lives in a folder named by a hash of them (FJM_CACHE_DIR, else NUMBA_CACHE_DIR, else
 # ~/.cache/fjm), so any edit of a core file compiles afresh. tests/test_jit.py checks the list.
 CORE_MODULES = (
-    "_jit", "approximators", "closed_loop", "controller", "controllers", "integrator",
-    "metric_names", "metrics", "plant", "reference", "uncertainty",
+    "_jit", "approximators", "chain", "chain_controllers", "chain_loop", "closed_loop",
+    "controller", "controllers", "integrator", "metric_names", "metrics", "plant", "reference",
+    "uncertainty",
 )  # fmt: skip
 
 

@@ -10,6 +10,7 @@ import difflib
 import hashlib
 import json
 import re
+import types
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -169,6 +170,7 @@ class _Model(BaseModel):
 class PlantConfig(_Model):
     """Single-link flexible joint, eq. (1). Defaults are Liu's chap6_5 values (notes.md)."""
 
+    kind: Literal["single-link"] = Field("single-link", description="single-link (the default)")
     link_inertia: Positive = Field(1.35e-3, description="D, link inertia [kg m^2]")
     motor_inertia: Positive = Field(0.216, description="J, motor inertia [kg m^2]")
     mass: Positive = Field(0.2, description="m, link mass [kg]")
@@ -179,6 +181,47 @@ class PlantConfig(_Model):
         default_factory=lambda: [0.0, 0.0, 0.0, 0.0],
         description="x(0) = [q_l, dq_l, q_r, dq_r] [rad, rad/s, rad, rad/s]",
     )
+
+
+MAX_LINKS = 8
+
+
+class LinkConfig(_Model):
+    """One link of a chain and its joint (plant.kind: chain)."""
+
+    mass: Positive = Field(description="m_i [kg]")
+    length: Positive = Field(description="l_i, joint i to joint i+1 [m]")
+    com_distance: NonNegative = Field(description="c_i, joint i to the centre of mass [m]")
+    inertia: NonNegative = Field(description="I_i, about the centre of mass [kg m^2]")
+    stiffness: Positive = Field(description="k_i, joint spring [N m/rad]")
+    motor_inertia: Positive = Field(description="J_i [kg m^2]")
+    initial_state: Annotated[list[Finite], Field(min_length=4, max_length=4)] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0, 0.0],
+        description="[q_i, dq_i, theta_i, dtheta_i] of joint i at t = 0 [rad, rad/s, rad, rad/s]",
+    )
+
+    @model_validator(mode="after")
+    def _com_on_link(self) -> LinkConfig:
+        if self.com_distance > self.length:
+            raise ValueError(
+                f"com_distance ({self.com_distance}) is longer than the length ({self.length})"
+            )
+        if self.com_distance == 0.0 and self.inertia == 0.0:
+            raise ValueError("a link with com_distance 0 needs a positive inertia")
+        return self
+
+
+class ChainPlantConfig(_Model):
+    """Planar n-link flexible-joint chain in a vertical plane (README, "The chain")."""
+
+    kind: Literal["chain"] = Field(description="chain")
+    gravity: Positive = Field(9.81, description="g [m/s^2]")
+    links: Annotated[list[LinkConfig], Field(min_length=1, max_length=MAX_LINKS)] = Field(
+        description="the links from the base out (list items; --set plant.links.0.mass=...)"
+    )
+
+
+Plant = Annotated[PlantConfig | ChainPlantConfig, Field(discriminator="kind")]
 
 
 class SineReference(_Model):
@@ -457,13 +500,16 @@ class ParameterVariation(_Model):
 
 
 class ParameterUncertainty(_Model):
-    """Which plant parameters vary in time (relative to the plant section's values)."""
+    """Which plant parameters vary in time (relative to the plant section's values). For a
+    chain these act on every link; ``uncertainty.links`` holds the terms of one link."""
 
-    link_inertia: ParameterVariation | None = None
+    link_inertia: ParameterVariation | None = Field(None, description="single link only")
     motor_inertia: ParameterVariation | None = None
     mass: ParameterVariation | None = None
     com_distance: ParameterVariation | None = None
     stiffness: ParameterVariation | None = None
+    inertia: ParameterVariation | None = Field(None, description="chain only")
+    length: ParameterVariation | None = Field(None, description="chain only")
 
 
 class SineTorque(_Model):
@@ -502,15 +548,30 @@ class Disturbances(_Model):
 class Noise(_Model):
     """Gaussian noise on the states the controller sees, sampled once per step."""
 
-    std: Annotated[list[NonNegative], Field(min_length=4, max_length=4)] = Field(
-        description="per state [rad, rad/s, rad, rad/s]"
+    std: Annotated[list[NonNegative], Field(min_length=4, max_length=4 * MAX_LINKS)] = Field(
+        description="per state [rad, rad/s, rad, rad/s]; a chain takes 4 (every joint) or 4n"
     )
     seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the noise")
 
 
+PerJoint = Positive | Annotated[list[Positive], Field(min_length=1, max_length=MAX_LINKS)]
+
+
 class Actuator(_Model):
-    max_torque: Positive | None = Field(None, description="saturation |tau| <= this [N m]")
-    max_rate: Positive | None = Field(None, description="rate limit |dtau/dt| <= this [N m/s]")
+    max_torque: PerJoint | None = Field(
+        None, description="saturation |tau| <= this [N m]; a chain takes one or one per joint"
+    )
+    max_rate: PerJoint | None = Field(
+        None, description="rate limit |dtau/dt| <= this [N m/s]; per joint as max_torque"
+    )
+
+
+class LinkUncertainty(_Model):
+    """What acts on one link of a chain (item i of ``uncertainty.links``) beyond the terms
+    that act on every link."""
+
+    parameters: ParameterUncertainty = Field(default_factory=ParameterUncertainty)
+    disturbances: Disturbances = Field(default_factory=Disturbances)
 
 
 class Uncertainty(_Model):
@@ -520,6 +581,9 @@ class Uncertainty(_Model):
     disturbances: Disturbances = Field(default_factory=Disturbances)
     noise: Noise | None = None
     actuator: Actuator | None = None
+    links: Annotated[list[LinkUncertainty], Field(max_length=MAX_LINKS)] | None = Field(
+        None, description="chain only: one item per link, its own parameter terms and torques"
+    )
 
 
 MetricName = Literal[METRIC_KEYS]  # type: ignore[valid-type]
@@ -532,8 +596,11 @@ class Experiment(_Model):
         "experiment", description="names output folders; letters, digits, _ . + -"
     )
     description: str = Field("", description="free text")
-    plant: PlantConfig = Field(default_factory=PlantConfig)
-    reference: Reference = Field(default_factory=SineReference)
+    plant: Plant = Field(default_factory=PlantConfig)
+    reference: Reference | Annotated[list[Reference], Field(min_length=1)] = Field(
+        default_factory=SineReference,
+        description="q_ld; for a chain one per joint (a list) or one for every joint",
+    )
     controller: Controller = Field(default_factory=NeuralController)
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
     uncertainty: Uncertainty = Field(default_factory=Uncertainty)
@@ -545,40 +612,116 @@ class Experiment(_Model):
     @model_validator(mode="before")
     @classmethod
     def _reference_kind(cls, data: Any) -> Any:
+        data = _default_kind(data, "plant", "single-link")
+        if isinstance(data, dict) and isinstance(data.get("reference"), list):
+            refs = [
+                {"kind": "sine", **r} if isinstance(r, dict) and "kind" not in r else r
+                for r in data["reference"]
+            ]
+            data = {**data, "reference": refs}
         return _default_kind(_default_kind(data, "reference", "sine"), "controller", "neural")
+
+    @property
+    def is_chain(self) -> bool:
+        return isinstance(self.plant, ChainPlantConfig)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.plant.links) if isinstance(self.plant, ChainPlantConfig) else 1
+
+    def references(self) -> list[SineReference | MultisineReference]:
+        """One reference per joint."""
+        r = self.reference
+        return list(r) if isinstance(r, list) else [r] * self.n_joints
+
+    @model_validator(mode="after")
+    def _fits_the_plant(self) -> Experiment:
+        n, chain = self.n_joints, self.is_chain
+        what = f"plant.kind {self.plant.kind}"
+        if isinstance(self.reference, list) and len(self.reference) != (n if chain else -1):
+            raise ValueError(
+                f"reference: a list of {len(self.reference)} references for {n} links "
+                "(a chain takes one per joint, or one mapping for every joint)"
+                if chain
+                else "reference: a list of references is for plant.kind chain"
+            )
+        if chain and self.controller.kind == "exact":
+            raise ValueError(
+                "controller.kind exact is not available for plant.kind chain "
+                "(use neural, model-neural, pd or none)"
+            )
+        unc = self.uncertainty
+        sections = [("uncertainty.parameters", unc.parameters)]
+        if unc.links is not None:
+            if not chain:
+                raise ValueError("uncertainty.links is for plant.kind chain")
+            if len(unc.links) != n:
+                raise ValueError(f"uncertainty.links has {len(unc.links)} items for {n} links")
+            sections += [
+                (f"uncertainty.links[{i}].parameters", lu.parameters)
+                for i, lu in enumerate(unc.links)
+            ]
+        for where, pu in sections:
+            for name in ("inertia", "length") if not chain else ("link_inertia",):
+                if getattr(pu, name) is not None:
+                    raise ValueError(f"{where}.{name} does not exist for {what}")
+        if unc.noise is not None and len(unc.noise.std) not in ({4, 4 * n} if chain else {4}):
+            raise ValueError(
+                f"uncertainty.noise.std has {len(unc.noise.std)} values; {what} takes "
+                + (f"4 (every joint) or {4 * n} (4 per joint)" if chain else "4")
+            )
+        for name in ("max_torque", "max_rate"):
+            v = getattr(unc.actuator, name, None) if unc.actuator else None
+            if isinstance(v, list) and len(v) != (n if chain else -1):
+                raise ValueError(
+                    f"uncertainty.actuator.{name} has {len(v)} values for {n} joints"
+                    if chain
+                    else f"uncertainty.actuator.{name}: a list is for plant.kind chain"
+                )
+        return self
 
     @model_validator(mode="after")
     def _uncertainty_within_run(self) -> Experiment:
         T = self.simulation.duration
-        pu = self.uncertainty.parameters
-        for pname in ParameterUncertainty.model_fields:
-            var = getattr(pu, pname)
-            if var is None:
-                continue
-            where = f"uncertainty.parameters.{pname}"
-            for i, st in enumerate(var.steps):
-                if st.time > T:
+        unc = self.uncertainty
+        sections = [("uncertainty", unc.parameters, unc.disturbances)]
+        sections += [
+            (f"uncertainty.links[{i}]", lu.parameters, lu.disturbances)
+            for i, lu in enumerate(unc.links or [])
+        ]
+        for prefix, pu, dist in sections:
+            for pname in ParameterUncertainty.model_fields:
+                var = getattr(pu, pname)
+                if var is None:
+                    continue
+                where = f"{prefix}.parameters.{pname}"
+                for i, st in enumerate(var.steps):
+                    if st.time > T:
+                        raise ValueError(
+                            f"{where}.steps[{i}].time ({st.time}) is after the run ({T} s)"
+                        )
+                for i, r in enumerate(var.ramps):
+                    if r.start > T:
+                        raise ValueError(
+                            f"{where}.ramps[{i}].start ({r.start}) is after the run ({T} s)"
+                        )
+                low = var.worst_low()
+                shared = getattr(unc.parameters, pname) if pu is not unc.parameters else None
+                if shared is not None:  # a link's terms add to those of every link
+                    low += shared.worst_low() - 1.0
+                if low <= 0.0:
                     raise ValueError(
-                        f"{where}.steps[{i}].time ({st.time}) is after the run ({T} s)"
+                        f"{where}: the variations can make {pname} non-positive "
+                        f"(1 + worst-case relative change = {low:.3g})"
                     )
-            for i, r in enumerate(var.ramps):
-                if r.start > T:
-                    raise ValueError(
-                        f"{where}.ramps[{i}].start ({r.start}) is after the run ({T} s)"
-                    )
-            if var.worst_low() <= 0.0:
-                raise ValueError(
-                    f"{where}: the variations can make {pname} non-positive "
-                    f"(1 + worst-case relative change = {var.worst_low():.3g})"
-                )
-        for ch in ("link", "motor"):
-            d = getattr(self.uncertainty.disturbances, ch)
-            for i, st in enumerate(d.steps if d else []):
-                if st.time > T:
-                    raise ValueError(
-                        f"uncertainty.disturbances.{ch}.steps[{i}].time ({st.time}) is after "
-                        f"the run ({T} s)"
-                    )
+            for ch in ("link", "motor"):
+                d = getattr(dist, ch)
+                for i, st in enumerate(d.steps if d else []):
+                    if st.time > T:
+                        raise ValueError(
+                            f"{prefix}.disturbances.{ch}.steps[{i}].time ({st.time}) is after "
+                            f"the run ({T} s)"
+                        )
         return self
 
     @field_validator("name")
@@ -603,7 +746,11 @@ def _loc(loc: tuple[Any, ...]) -> str:
     for p in loc:
         if isinstance(p, int):
             parts.append(f"[{p}]")
-        elif p in {"sine", "multisine", "chebyshev", "rbf", *CONTROLLER_KINDS} and parts:
+        elif (
+            p
+            in {"sine", "multisine", "chebyshev", "rbf", "single-link", "chain", *CONTROLLER_KINDS}
+            and parts
+        ):
             continue  # discriminator tags pydantic inserts into the path
         elif str(p).startswith(("list[", "float", "function-")):
             continue
@@ -815,46 +962,80 @@ def only_if_reported(exp: Experiment, original: dict[str, Any]) -> Experiment:
 
 # ------------------------------------------------------------------------------- --set paths
 _UNIONS: dict[str, dict[str, type[BaseModel]]] = {
+    "plant": {"single-link": PlantConfig, "chain": ChainPlantConfig},
     "reference": {"sine": SineReference, "multisine": MultisineReference},
     "controller": CONTROLLER_KINDS,
     "controller.approximator": {"chebyshev": ChebyshevConfig, "rbf": RBFConfig},
 }
 
+Schema = type[BaseModel] | tuple[str, Any] | None  # a section, ("list", item annotation), a leaf
+
+
+def _candidates(ann: Any) -> list[Any]:
+    """The models and list annotations a field annotation allows, in order."""
+    origin = typing.get_origin(ann)
+    if origin is typing.Annotated:
+        return _candidates(typing.get_args(ann)[0])
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return [ann]
+    if origin is list:
+        return [ann]
+    if origin in (typing.Union, types.UnionType):
+        return [c for a in typing.get_args(ann) for c in _candidates(a)]
+    return []
+
+
+def _kind_of(model: type[BaseModel]) -> Any:
+    f = model.model_fields.get("kind")
+    args = typing.get_args(f.annotation) if f is not None else ()
+    return args[0] if args else None
+
+
+def _resolve(ann: Any, node: Any) -> Schema:
+    """What a field annotated ``ann`` holds, given its current data ``node``: the model of
+    the node's kind (the first, default one without a kind), or a list."""
+    cands = _candidates(ann)
+    lists = [c for c in cands if typing.get_origin(c) is list]
+    models = [c for c in cands if c not in lists]
+    if lists and (isinstance(node, list) or not models):
+        return ("list", typing.get_args(lists[0])[0])
+    if not models:
+        return None
+    kind = node.get("kind") if isinstance(node, dict) else None
+    return next((m for m in models if _kind_of(m) == kind), models[0])
+
+
+def _schema_at(path: list[str], data: Any) -> tuple[Schema, Any]:
+    """The schema at ``path`` and the data there (None where absent)."""
+    schema: Schema = Experiment
+    node: Any = data
+    for key in path:
+        if isinstance(schema, tuple):
+            if not (isinstance(node, list) and key.isdigit() and int(key) < len(node)):
+                return None, None
+            node = node[int(key)]
+            schema = _resolve(schema[1], node)
+            continue
+        field = schema.model_fields.get(key) if schema is not None else None
+        if field is None:
+            return None, None
+        node = node.get(key) if isinstance(node, dict) else None
+        schema = _resolve(field.annotation, node)
+    return schema, node
+
 
 def _model_at(path: list[str], data: dict[str, Any]) -> type[BaseModel] | None:
     """The pydantic model that describes the mapping at ``path`` (for the current kinds)."""
-    model: type[BaseModel] = Experiment
-    for i, key in enumerate(path):
-        dotted = ".".join(path[: i + 1])
-        if dotted in _UNIONS:
-            node: Any = data
-            for k in path[: i + 1]:
-                node = node.get(k, {}) if isinstance(node, dict) else {}
-            variants = _UNIONS[dotted]
-            kind = node.get("kind") if isinstance(node, dict) else None
-            model = variants.get(kind, next(iter(variants.values())))
-            continue
-        field = model.model_fields.get(key)
-        sub = _submodel(getattr(field, "annotation", None))
-        if sub is None:
-            return None
-        model = sub
-    return model
-
-
-def _submodel(ann: Any) -> type[BaseModel] | None:
-    """The model of a field annotated ``Model`` or ``Model | None``."""
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann
-    models = [a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
-    return models[0] if len(models) == 1 and type(None) in typing.get_args(ann) else None
+    schema, _ = _schema_at(path, data)
+    return schema if isinstance(schema, type) else None
 
 
 def valid_keys(prefix: list[str], data: dict[str, Any]) -> list[str]:
-    model = _model_at(prefix, data)
-    if model is None:
-        return []
-    return list(model.model_fields)
+    """The fields of the section at ``prefix``, or the indices of the list there."""
+    schema, node = _schema_at(prefix, data)
+    if isinstance(schema, tuple):
+        return [str(i) for i in range(len(node))] if isinstance(node, list) else []
+    return list(schema.model_fields) if schema is not None else []
 
 
 def _all_paths(data: dict[str, Any]) -> list[str]:
@@ -864,7 +1045,7 @@ def _all_paths(data: dict[str, Any]) -> list[str]:
         for k in valid_keys(prefix, data):
             p = [*prefix, k]
             out.append(".".join(p))
-            if _model_at(p, data) is not None:
+            if _schema_at(p, data)[0] is not None:
                 walk(p)
 
     walk([])
@@ -888,6 +1069,18 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, text: str) -> None:
     """Set ``data[keys...] = value`` after checking the path against the schema."""
     for i, key in enumerate(keys):
+        schema, node = _schema_at(keys[:i], data)
+        if isinstance(schema, tuple):  # a list: the key must index an item
+            where, prefix = ".".join(keys[: i + 1]), ".".join(keys[:i])
+            items = len(node) if isinstance(node, list) else 0
+            if not key.isdigit() or int(key) >= items:
+                what = "is not a list index" if not key.isdigit() else "is out of range"
+                has = f"it has items 0..{items - 1}" if items else "it has no items here"
+                raise ExperimentError(
+                    f"{source}: --set {text!r}: {where}: {key!r} {what} ({prefix} is a list; "
+                    f"{has}; set the whole list with --set {prefix}=[...])"
+                )
+            continue
         allowed = valid_keys(keys[:i], data)
         if key not in allowed:
             where = ".".join(keys[: i + 1])
@@ -896,13 +1089,19 @@ def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, tex
                 near = [".".join([*keys[:i], k]) for k in allowed][:6]
             hint = f"; did you mean {', '.join(near)}?" if near else ""
             raise ExperimentError(f"{source}: --set {text!r}: unknown field {where}{hint}")
-    node = data
+    node: Any = data
     for key in keys[:-1]:
+        if isinstance(node, list):
+            node = node[int(key)]
+            continue
         nxt = node.get(key)
-        if not isinstance(nxt, dict):
+        if not isinstance(nxt, dict | list):
             nxt = {}
             node[key] = nxt
         node = nxt
+    if isinstance(node, list):
+        node[int(keys[-1])] = value
+        return
     node[keys[-1]] = value
     dotted_parent = ".".join(keys[:-1])
     if keys[-1] == "kind" and dotted_parent in _UNIONS:

@@ -166,10 +166,11 @@ def _dot(z: np.ndarray, offset: int, phi: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------------- neural
 @jit_inline
-def neural_control(c: NeuralCtl, z, xm, r, dz) -> float:
-    """Eq. (31) networks on the measured state, the law (6)-(26), the laws (33) and (39)."""
+def neural_joint(c: NeuralCtl, z, o: int, xm, r, dz) -> float:
+    """Eq. (31) networks on the measured state xm (4,) of one joint, the law (6)-(26), the
+    laws (33) and (39); the joint's states W1, W2, W3, alpha_hat start at z[o]."""
     nb = c.nb
-    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
+    o1, o2, o3, oa = o, o + nb, o + 2 * nb, o + 3 * nb
     phi = c.phi
     basis(xm, c.net_kind, c.order, c.centers, c.width, phi)  # phi_1 = phi_2 = phi_3 (31)
     E1_hat = _dot(z, o1, phi)  # (31)
@@ -189,9 +190,17 @@ def neural_control(c: NeuralCtl, z, xm, r, dz) -> float:
     return tau_cmd
 
 
+@jit_inline
+def neural_control(c: NeuralCtl, z, xm, r, dz) -> float:
+    return neural_joint(c, z, 4, xm, r, dz)
+
+
 @jit
-def lumped_unknowns(c: NeuralCtl, z, dz, p: PlantParams, xm) -> tuple[float, float, float, float]:
-    """True values of what the networks learn, given dz = dz/dt at z and c.phi = phi(xm).
+def lumped_unknowns(
+    c: NeuralCtl, z, o: int, dz, ox: int, xm, E1_true: float, E2_true: float
+) -> tuple[float, float, float, float]:
+    """True values of what the networks learn, given dz = dz/dt at z, c.phi = phi(xm), the
+    joint's plant rates at dz[ox:ox + 4] and its states from z[o].
 
     Returns (E1, Delta2, eps2, E2bar): Delta2 = dE1_hat/dt + (k1 + k2) E1 (eq. 18),
     eps2 = -(k1 k2 + 2) E1 - dDelta2_hat/dt - k3 Delta2 (eq. 24), E2bar = E2 - eps2 (eq. 25).
@@ -206,33 +215,41 @@ def lumped_unknowns(c: NeuralCtl, z, dz, p: PlantParams, xm) -> tuple[float, flo
     for i in range(nb):
         dphi_i = 0.0
         for j in range(N_INPUTS):
-            dphi_i += dphi[i, j] * dz[j]
-        dE1_hat += dz[4 + i] * phi[i] + z[4 + i] * dphi_i
-        dD2_hat += dz[4 + nb + i] * phi[i] + z[4 + nb + i] * dphi_i
-    E1_true = E1(z[0], z[2], p)
+            dphi_i += dphi[i, j] * dz[ox + j]
+        dE1_hat += dz[o + i] * phi[i] + z[o + i] * dphi_i
+        dD2_hat += dz[o + nb + i] * phi[i] + z[o + nb + i] * dphi_i
     Delta2 = dE1_hat + (k1 + k2) * E1_true
     eps2 = -(k1 * k2 + 2.0) * E1_true - dD2_hat - k3 * Delta2
-    return E1_true, Delta2, eps2, E2(z[0], z[2], p) - eps2
+    return E1_true, Delta2, eps2, E2_true - eps2
+
+
+@jit
+def neural_record_joint(
+    c: NeuralCtl, z, o, dz, ox, xm, r, E1_true, E2_true, rec, row, col, stride
+) -> None:
+    """The NEURAL_SIGNALS of one joint into rec[row, col + s stride] (signal s)."""
+    nb = c.nb
+    basis(xm, c.net_kind, c.order, c.centers, c.width, c.phi)
+    E1_hat = _dot(z, o, c.phi)
+    Delta2_hat = _dot(z, o + nb, c.phi)
+    E2bar_hat = _dot(z, o + 2 * nb, c.phi)
+    _, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, _ = backstepping(
+        xm[0], xm[1], xm[2], xm[3], r, E1_hat, Delta2_hat, E2bar_hat, z[o + 3 * nb], c.gains
+    )
+    E1_true, Delta2, eps2, E2bar = lumped_unknowns(c, z, o, dz, ox, xm, E1_true, E2_true)
+    vals = (
+        e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, z[o + 3 * nb], E1_hat, Delta2_hat, E2bar_hat,
+        E1_true, Delta2, E2bar, eps2,
+        _norm_at(z, o, nb), _norm_at(z, o + nb, nb), _norm_at(z, o + 2 * nb, nb),
+    )  # fmt: skip
+    for j in range(len(vals)):
+        rec[row, col + j * stride] = vals[j]
 
 
 @jit
 def neural_record(c: NeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) -> None:
-    nb = c.nb
-    basis(xm, c.net_kind, c.order, c.centers, c.width, c.phi)
-    E1_hat = _dot(z, 4, c.phi)
-    Delta2_hat = _dot(z, 4 + nb, c.phi)
-    E2bar_hat = _dot(z, 4 + 2 * nb, c.phi)
-    _, e2, e3, e4, x2d, _, x3d, x4d, Delta1, eps1, _ = backstepping(
-        xm[0], xm[1], xm[2], xm[3], r, E1_hat, Delta2_hat, E2bar_hat, z[4 + 3 * nb], c.gains
-    )
-    E1_true, Delta2, eps2, E2bar = lumped_unknowns(c, z, dz, p, xm)
-    vals = (
-        e2, e3, e4, x2d, x3d, x4d, Delta1, eps1, z[4 + 3 * nb], E1_hat, Delta2_hat, E2bar_hat,
-        E1_true, Delta2, E2bar, eps2,
-        _norm_at(z, 4, nb), _norm_at(z, 4 + nb, nb), _norm_at(z, 4 + 2 * nb, nb),
-    )  # fmt: skip
-    for j in range(len(vals)):
-        rec[row, col + j] = vals[j]
+    e1_true, e2_true = E1(z[0], z[2], p), E2(z[0], z[2], p)
+    neural_record_joint(c, z, 4, dz, 0, xm, r, e1_true, e2_true, rec, row, col, 1)
 
 
 # ---------------------------------------------------------------------------------- exact

@@ -11,10 +11,13 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from fjm_cli import approximators as ap
+from fjm_cli import chain
+from fjm_cli import chain_controllers as cc
 from fjm_cli import controllers as ctl
 from fjm_cli import metrics as mt
 from fjm_cli import reference as rf
 from fjm_cli import uncertainty as unc
+from fjm_cli.chain_loop import ChainSystem
 from fjm_cli.closed_loop import DIVERGED, LoopModel, LoopSystem, signals_of
 from fjm_cli.config import (
     ChebyshevConfig,
@@ -22,6 +25,7 @@ from fjm_cli.config import (
     Experiment,
     ExperimentError,
     ModelNeuralController,
+    MultisineReference,
     NeuralController,
     PDController,
     RBFConfig,
@@ -62,23 +66,28 @@ def _gains(g) -> Gains:
     return Gains(g.k1, g.k2, g.k3, g.k4)
 
 
+def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
+    """The paper's controller (one joint) and its initial state."""
+    net = _network(c.approximator)
+    nb = ap.n_basis(net)
+    ad = c.adaptation
+    floor = 1.0 / ad.eta if ad.floor_rate is None else ad.floor_rate
+    g1, g2, g3 = ad.gamma
+    adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
+    ctrl = ctl.NeuralCtl(
+        _gains(c.gains), adapt, net.kind, net.order, net.width, nb, net.centers,
+        np.zeros(nb), np.zeros((nb, ap.N_INPUTS)),
+    )  # fmt: skip
+    z0 = np.zeros(3 * nb + 1)
+    z0[-1] = ad.alpha_init
+    return ctrl, z0
+
+
 def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, np.ndarray]:
     """The controller part of an experiment (``fjm_cli.controllers``) and its initial state."""
     c = exp.controller
     if isinstance(c, NeuralController):
-        net = _network(c.approximator)
-        nb = ap.n_basis(net)
-        ad = c.adaptation
-        floor = 1.0 / ad.eta if ad.floor_rate is None else ad.floor_rate
-        g1, g2, g3 = ad.gamma
-        adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
-        ctrl = ctl.NeuralCtl(
-            _gains(c.gains), adapt, net.kind, net.order, net.width, nb, net.centers,
-            np.zeros(nb), np.zeros((nb, ap.N_INPUTS)),
-        )  # fmt: skip
-        z0 = np.zeros(3 * nb + 1)
-        z0[-1] = ad.alpha_init
-        return ctrl, z0
+        return neural_part(c)
     if isinstance(c, ModelNeuralController):
         net = _network(c.approximator)
         nb = ap.n_basis(net)
@@ -103,24 +112,115 @@ def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, n
     return ctl.NoCtl(), np.zeros(0)
 
 
-def build(exp: Experiment, held: bool = True) -> LoopSystem:
+def _reference(r: SineReference | MultisineReference) -> rf.Reference:
+    if isinstance(r, SineReference):
+        return rf.sine(r.amplitude, r.frequency, r.phase, r.offset)
+    terms = r.terms
+    return rf.multisine(
+        [t.amplitude for t in terms], [t.frequency for t in terms], [t.phase for t in terms],
+        r.offset,
+    )  # fmt: skip
+
+
+def _per_joint_limit(value: float | list[float] | None, n: int) -> np.ndarray:
+    if value is None:
+        return np.full(n, np.inf)
+    return np.asarray(value if isinstance(value, list) else [value] * n, dtype=np.float64)
+
+
+def build_chain_controller(
+    exp: Experiment, plant: chain.ChainParams
+) -> tuple[NamedTuple, np.ndarray]:
+    """The chain's controller part (``fjm_cli.chain_controllers``) and its initial state."""
+    c = exp.controller
+    n = exp.n_joints
+    links = plant.links
+    if isinstance(c, NeuralController):
+        base, z0 = neural_part(c)
+        return cc.NeuralChainCtl(base, n, np.zeros(ap.N_INPUTS)), np.tile(z0, n)
+    if isinstance(c, PDController):
+        mu, beta = np.zeros((n, n)), np.zeros(n)
+        chain.coefficients(links, mu, beta)
+        ctrl = cc.PDChainCtl(
+            c.kp, c.kd, n, links, plant.gravity, mu, beta, np.zeros((4, n, 3)), np.zeros((n, 3)),
+            np.zeros(n),
+        )  # fmt: skip
+        return ctrl, np.zeros(0)
+    if isinstance(c, ModelNeuralController):
+        net = _network(c.approximator)
+        nb = ap.n_basis(net)
+        M0, _, _ = chain.matrices(plant, np.zeros(n), np.zeros(n))
+        mu, beta = np.zeros((n, n)), np.zeros(n)
+        chain.coefficients(links, mu, beta)
+        work = chain.new_work(n)
+        work.links[:] = links
+        ai = c.adaptive_inertia
+        g1, g2 = c.adaptation.gamma
+        ctrl = cc.ModelNeuralChainCtl(
+            _gains(c.gains), n, plant, work, np.ascontiguousarray(np.diag(M0)),
+            plant.gravity * beta, net.kind, net.order, net.width, nb, net.centers,
+            np.asarray(c.input_scales, dtype=np.float64), g1, g2, c.adaptation.sigma,
+            c.filter_time, ai is not None, ai.gain if ai else 0.0, ai.lower if ai else 0.0,
+            ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS), np.zeros((n, nb)), np.zeros(n),
+            np.zeros(4 * n), np.zeros((n, 18)),
+        )  # fmt: skip
+        z0 = np.zeros((n, 2 * nb + 4))
+        J = links[chain.MOTOR_INERTIA]
+        z0[:, -1] = [(ai.initial or 2.0 * Ji) if ai else Ji for Ji in J]
+        return ctrl, z0.ravel()
+    return cc.NoChainCtl(n), np.zeros(0)
+
+
+def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
+    """The chain's closed loop (``fjm_cli.chain_loop``), z(0) = [joints' x(0), controller]."""
+    p = exp.plant
+    n = exp.n_joints
+    links = np.array([[getattr(lk, f) for lk in p.links] for f in chain.LINK_FIELDS])
+    plant = chain.chain_params(links, p.gravity)
+    refs = [_reference(r) for r in exp.references()]
+    start = np.cumsum([0] + [r.terms.shape[0] for r in refs]).astype(np.int64)
+    ctrl, zc = build_chain_controller(exp, plant)
+    u = exp.uncertainty
+    lus = u.links or []
+    params, param_link = unc.per_joint(
+        exp,
+        unc.param_terms(u.parameters, chain.LINK_FIELDS),
+        [unc.param_terms(lu.parameters, chain.LINK_FIELDS) for lu in lus],
+    )
+    torques, torque_joint = unc.per_joint(
+        exp,
+        unc.disturbance_terms(u.disturbances),
+        [unc.disturbance_terms(lu.disturbances) for lu in lus],
+    )
+    act = u.actuator
+    z0 = np.concatenate([np.asarray(lk.initial_state, dtype=np.float64) for lk in p.links] + [zc])
+    return ChainSystem(
+        plant,
+        ctrl,
+        np.ascontiguousarray(np.concatenate([r.terms for r in refs])),
+        start,
+        np.array([r.offset for r in refs], dtype=np.float64),
+        _per_joint_limit(act.max_torque if act else None, n),
+        _per_joint_limit(act.max_rate if act else None, n),
+        z0,
+        params,
+        param_link,
+        torques,
+        torque_joint,
+        unc.held_signals(exp) if held else np.zeros((0, 6 * n)),
+    )
+
+
+def build(exp: Experiment, held: bool = True) -> LoopSystem | ChainSystem:
     """The core closed loop of an experiment, with z(0) = [plant x(0), controller states].
     With ``held=False`` the per-step random signals are left for ``simulate`` to stream."""
+    if exp.is_chain:
+        return build_chain(exp, held)
     p = exp.plant
     plant = PlantParams(
         p.link_inertia, p.motor_inertia, p.mass, p.com_distance, p.gravity, p.stiffness
     )
-    r = exp.reference
-    if isinstance(r, SineReference):
-        ref = rf.sine(r.amplitude, r.frequency, r.phase, r.offset)
-    else:
-        terms = r.terms
-        ref = rf.multisine(
-            [t.amplitude for t in terms],
-            [t.frequency for t in terms],
-            [t.phase for t in terms],
-            r.offset,
-        )
+    ref = _reference(exp.reference)
     ctrl, zc = build_controller(exp, plant)
     act = exp.uncertainty.actuator
     max_torque = act.max_torque if act and act.max_torque else np.inf
@@ -136,6 +236,18 @@ def build(exp: Experiment, held: bool = True) -> LoopSystem:
         unc.torque_terms(exp),
         unc.held_signals(exp) if held else np.zeros((0, 6)),
     )
+
+
+def split_columns(
+    rows: np.ndarray, columns: tuple[tuple[str, str], ...], joints: int | None
+) -> dict[str, np.ndarray]:
+    """The signals of record-buffer rows: 1-D arrays, or (rows, joints) for a chain."""
+    if joints is None:
+        return {name: rows[:, i].copy() for i, (name, _) in enumerate(columns)}
+    out = {"time": rows[:, 0].copy()}
+    for s, (name, _) in enumerate(columns[1:]):
+        out[name] = rows[:, 1 + s * joints : 1 + (s + 1) * joints].copy()
+    return out
 
 
 class RowSink(Protocol):
@@ -171,9 +283,37 @@ def _available_memory() -> int:
 
 def n_signals(exp: Experiment) -> int:
     """Columns of the record buffer of ``exp`` (an upper bound without building the loop)."""
+    from fjm_cli.chain_loop import N_CHAIN_SIGNALS
     from fjm_cli.closed_loop import N_COMMON
 
-    return N_COMMON + max(len(s) for s in (ctl.NEURAL_SIGNALS, ctl.MODEL_NEURAL_SIGNALS))
+    most = max(len(s) for s in (ctl.NEURAL_SIGNALS, ctl.MODEL_NEURAL_SIGNALS))
+    if exp.is_chain:
+        return 1 + exp.n_joints * (N_CHAIN_SIGNALS + most)
+    return N_COMMON + most
+
+
+def columns_of(loop: LoopSystem | ChainSystem) -> tuple[tuple[str, str], ...]:
+    """(name, unit) of every recorded signal, time first; in the record buffer each signal
+    after time has one column per joint (``joints_of``), joint after joint."""
+    if isinstance(loop, ChainSystem):
+        return (("time", "s"), *loop.signals)
+    return signals_of(loop.ctrl)
+
+
+def joints_of(loop: LoopSystem | ChainSystem) -> int | None:
+    """The chain's number of joints, or None for the single link (1-D signals)."""
+    return loop.n_joints if isinstance(loop, ChainSystem) else None
+
+
+def chain_metrics(acc: np.ndarray) -> dict[str, Any]:
+    """Per-joint metrics: each scalar the worst joint (max over joints), and ``per_joint``."""
+    per = [mt.finalize(a) for a in acc]
+    out: dict[str, Any] = {}
+    for key in per[0]:
+        vals = [p[key] for p in per]
+        out[key] = None if any(v is None for v in vals) else max(vals)
+    out["per_joint"] = {key: [p[key] for p in per] for key in per[0]}
+    return out
 
 
 def record_rows(exp: Experiment, record: bool = True) -> int:
@@ -223,13 +363,15 @@ def simulate(
     s = exp.simulation
     n_steps = s.n_steps
     every = s.record_every if record else n_steps
-    columns = signals_of(loop.ctrl)
-    memory = _ArraySink(n_steps // every + 1, len(columns)) if sink is None else None
+    columns = columns_of(loop)
+    joints = joints_of(loop)
+    width = 1 + (len(columns) - 1) * (joints or 1)
+    memory = _ArraySink(n_steps // every + 1, width) if sink is None else None
     out_rows: RowSink = memory if memory is not None else sink  # type: ignore[assignment]
     if sink is not None and hasattr(sink, "start"):
-        sink.start(columns)
-    buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, len(columns)), np.nan)
-    acc = mt.new_accumulator()
+        sink.start(columns, joints)
+    buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, width), np.nan)
+    acc = loop.new_accumulator() if joints else mt.new_accumulator()
     status, k, row0 = 0, 0, 0
     while k < n_steps and status == 0:
         stop = min(n_steps, k + CHUNK_STEPS)
@@ -255,12 +397,12 @@ def simulate(
         if n_steps % every == 0:
             out_rows.append(buf[:1])
         t_end = round(n_steps * s.dt, 12)
-        metrics = mt.finalize(acc)
+        metrics = chain_metrics(acc) if joints else mt.finalize(acc)
         state = "ok"
         diverged_at = None
     out = {"status": state, "t_end": t_end, "diverged_at": diverged_at, **metrics}
     signals: dict[str, np.ndarray] = {}
     if memory is not None:
-        signals = {name: memory.rows[: memory.n, i].copy() for i, (name, _) in enumerate(columns)}
+        signals = split_columns(memory.rows[: memory.n], columns, joints)
     units = dict(columns)
     return SimResult(exp.name, signals, units, state, t_end, diverged_at, out, exp.to_dict())

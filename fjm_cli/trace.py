@@ -1,16 +1,19 @@
 """HDF5 traces: writer and reader of ``SimResult``.
 
-Layout fjm-trace/2 (netCDF-4 / CF readable: ``xarray.open_dataset(path, engine="h5netcdf")``
-gives every signal against time; plain h5py reads it too):
-    /time                 float64 (n,)   dimension scale; units, long_name, standard_name, axis
-    /<signal>             float64 (n,)   units, long_name; dimension 0 attached to /time
-    /metrics              group          attrs: one per metrics.json key (null -> NaN)
+Layout fjm-trace/3 (netCDF-4 / CF readable: ``xarray.open_dataset(path, engine="h5netcdf")``
+gives every signal against time and joint; plain h5py reads it too):
+    /time                 float64 (n,)      dimension scale; units, long_name, standard_name, axis
+    /joint                int64 (joints,)   dimension scale: the joint (plant.links item) 0..n-1
+    /<signal>             float64 (n, joints)  units, long_name; dimensions time and joint
+    /metrics              group          attrs: one per scalar metrics.json key (null -> NaN)
     / (root attrs)        Conventions = "CF-1.8", title, name, status, t_end, diverged_at,
                           experiment_yaml, metrics_json, fjm_version, git_describe, created,
-                          format = "fjm-trace/2"
-Datasets are chunked, gzip-compressed and fletcher32-checksummed; the file uses the HDF5 1.10
-format, whose metadata is checksummed too. The reader also reads fjm-trace/1 (signals under
-/signals/, written before this version).
+                          plant_kind, joints, format = "fjm-trace/3"
+A single link is the chain of one joint: its signals are (n, 1), and ``read_trace`` gives them
+back as 1-D arrays, as ``simulate`` does. Datasets are chunked, gzip-compressed and
+fletcher32-checksummed; the file uses the HDF5 1.10 format, whose metadata is checksummed too.
+The reader also reads fjm-trace/2 (1-D signals at the root) and fjm-trace/1 (1-D signals under
+/signals/), written by earlier versions.
 """
 
 from __future__ import annotations
@@ -31,8 +34,8 @@ from fjm_cli.config import dump_yaml, load_yaml
 from fjm_cli.provenance import stamp
 from fjm_cli.result import SimResult
 
-FORMAT = "fjm-trace/2"
-FORMATS = ("fjm-trace/1", FORMAT)
+FORMAT = "fjm-trace/3"
+FORMATS = ("fjm-trace/1", "fjm-trace/2", FORMAT)
 LONG_NAMES = {
     "time": "time",
     "q_l": "link angle",
@@ -153,41 +156,53 @@ class TraceWriter:
         if columns:
             self.start(columns)
 
-    def start(self, columns: tuple[tuple[str, str], ...]) -> None:
-        """Create the datasets: (name, unit) per column, time first."""
+    def start(self, columns: tuple[tuple[str, str], ...], joints: int | None = None) -> None:
+        """Create the datasets: (name, unit) per column, time first; ``joints`` columns per
+        signal for a chain (None: the single link, one)."""
         self.columns = columns
+        self.plant_kind = "single-link" if joints is None else "chain"
+        self.joints = joints or 1
+        w = self.joints
         try:
             opts = dict(
-                dtype="f8",
-                chunks=(CHUNK_ROWS,),
-                compression="gzip",
-                compression_opts=4,
-                shuffle=True,
-                fletcher32=True,
+                dtype="f8", compression="gzip", compression_opts=4, shuffle=True, fletcher32=True
             )
             self.datasets = []
-            time = self.f.create_dataset("time", shape=(0,), maxshape=(None,), **opts)
+            time = self.f.create_dataset(
+                "time", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), **opts
+            )
             time.attrs.update(units=columns[0][1], long_name="time", standard_name="time", axis="T")
             time.make_scale("time")
+            joint = self.f.create_dataset("joint", data=np.arange(w, dtype=np.int64))
+            joint.attrs.update(units="1", long_name="joint (item of plant.links)")
+            joint.make_scale("joint")
             self.datasets.append(time)
             for name, units in columns[1:]:
-                ds = self.f.create_dataset(name, shape=(0,), maxshape=(None,), **opts)
+                ds = self.f.create_dataset(
+                    name, shape=(0, w), maxshape=(None, w), chunks=(CHUNK_ROWS, w), **opts
+                )
                 ds.attrs["units"] = units
                 ds.attrs["long_name"] = LONG_NAMES.get(name, name.replace("_", " "))
                 ds.dims[0].attach_scale(time)
+                ds.dims[1].attach_scale(joint)
                 self.datasets.append(ds)
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
 
     def append(self, rows: np.ndarray) -> None:
+        """A block of record-buffer rows: time, then ``joints`` columns per signal."""
         m = rows.shape[0]
         if m == 0:
             return
+        w = self.joints
         try:
-            for j, ds in enumerate(self.datasets):
-                ds.resize((self.n + m,))
-                ds[self.n : self.n + m] = rows[:, j]
+            time = self.datasets[0]
+            time.resize((self.n + m,))
+            time[self.n : self.n + m] = rows[:, 0]
+            for s, ds in enumerate(self.datasets[1:]):
+                ds.resize((self.n + m, w))
+                ds[self.n : self.n + m] = rows[:, 1 + s * w : 1 + (s + 1) * w]
             self.n += m
             self._check()
         except BaseException as err:
@@ -206,6 +221,8 @@ class TraceWriter:
             f.attrs["status"] = result.status
             f.attrs["t_end"] = result.t_end
             f.attrs["diverged_at"] = math.nan if result.diverged_at is None else result.diverged_at
+            f.attrs["plant_kind"] = self.plant_kind
+            f.attrs["joints"] = self.joints
             f.attrs["experiment_yaml"] = dump_yaml(result.experiment)
             f.attrs["metrics_json"] = json.dumps(result.metrics)
             m = f.create_group("metrics")
@@ -253,10 +270,13 @@ def write_trace(path: str | Path, result: SimResult) -> None:
     """Write ``result`` to ``path`` atomically (the in-memory counterpart of TraceWriter)."""
     names = ["time", *(n for n in result.signals if n != "time")]
     columns = tuple((n, result.units.get(n, "")) for n in names)
-    need = estimate_bytes(len(result.time), len(names))
+    joints = next((v.shape[1] for v in result.signals.values() if v.ndim == 2), None)
+    rows = len(result.time)
+    need = estimate_bytes(rows, 1 + (len(names) - 1) * (joints or 1))
     check_space(Path(path).parent, need)
-    w = TraceWriter(path, columns)
-    w.append(np.column_stack([result.signals[n] for n in names]))
+    w = TraceWriter(path)
+    w.start(columns, joints)
+    w.append(np.column_stack([result.signals[n].reshape(rows, -1) for n in names]))
     w.close(result)
 
 
@@ -305,14 +325,20 @@ def _read(path: Path) -> SimResult:
         signals = {"time": f["time"][()]}
         units = {"time": _str(f["time"].attrs["units"])}
         n = len(signals["time"])
+        per_joint = fmt == FORMAT
+        joints = int(f.attrs.get("joints", 1)) if per_joint else None
+        squeeze = not per_joint or _str(f.attrs.get("plant_kind", "")) == "single-link"
+        shape = (n, joints) if per_joint else (n,)
         for name, ds in group.items():
-            if name == "time" or not isinstance(ds, h5py.Dataset):
+            if name in ("time", "joint") or not isinstance(ds, h5py.Dataset):
                 continue
             signals[name] = ds[()]
-            if signals[name].shape != (n,):
+            if signals[name].shape != shape:
                 raise TraceError(
-                    f"{path}: signal {name} has shape {signals[name].shape}, not ({n},)"
+                    f"{path}: signal {name} has shape {signals[name].shape}, not {shape}"
                 )
+            if per_joint and squeeze:
+                signals[name] = signals[name][:, 0]
             units[name] = _str(ds.attrs["units"])
         metrics = json.loads(_str(f.attrs["metrics_json"]))
         diverged_at = float(f.attrs["diverged_at"])
