@@ -208,7 +208,7 @@ def energy(p: ChainParams, z: np.ndarray) -> float:
     x = y = vx = vy = 0.0  # the joint of link i and its velocity
     for i in range(n):
         c = links[COM, i]
-        xc, yc = x + c * np.sin(phi[i]), y - c * np.cos(phi[i])
+        yc = y - c * np.cos(phi[i])  # height of the centre of mass
         vxc, vyc = vx + c * np.cos(phi[i]) * dphi[i], vy + c * np.sin(phi[i]) * dphi[i]
         E += 0.5 * links[MASS, i] * (vxc**2 + vyc**2) + 0.5 * links[INERTIA, i] * dphi[i] ** 2
         E += links[MASS, i] * p.gravity * yc

@@ -143,14 +143,23 @@ def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Pat
     return _save(fig, out / f"fig4_tracking_error.{fmt}")
 
 
+def _zoom_span(results: list[SimResult], t_end: float) -> float:
+    """Two periods of the slowest reference sine, at most 5 s."""
+    refs = results[0].experiment.get("reference") or {}
+    refs = refs if isinstance(refs, list) else [refs]
+    freqs = [
+        t.get("frequency", 1.0) for r in refs for t in (r.get("terms") or [r]) if t.get("frequency")
+    ]
+    return min(t_end, 2 * 2 * np.pi / min(freqs, default=1.0), 5.0)
+
+
 def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     """The applied torque over the run and, below, a zoom on the last two reference periods
     (a chattering torque fills the whole-run panel); the commanded torque dashed where an
     actuator limit makes them differ."""
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5))
     t_end = max(float(r.time[-1]) for r in results)
-    freq = (results[0].experiment.get("reference") or {}).get("frequency", 1.0) or 1.0
-    span = min(t_end, 2 * 2 * 3.141592653589793 / freq, 5.0)
+    span = _zoom_span(results, t_end)
     for ax, zoom in zip(axes, (False, True), strict=True):
         for i, r in enumerate(results):
             t = r.time
@@ -305,13 +314,93 @@ def comparison_bars(results: list[SimResult], out: Path, fmt: str = "png") -> Pa
     return _save(fig, out / f"comparison_bars.{fmt}")
 
 
+def is_chain(r: SimResult) -> bool:
+    return r.signals["q_l"].ndim == 2
+
+
+def joint_signal(r: SimResult, name: str, j: int) -> np.ndarray | None:
+    """Joint j's samples of a signal (a single link is joint 0), or None if it has none."""
+    v = r.signals[name]
+    if v.ndim == 1:
+        return v if j == 0 else None
+    return v[:, j] if j < v.shape[1] else None
+
+
+def n_joints(results: list[SimResult]) -> int:
+    return max(r.signals["q_l"].shape[1] if is_chain(r) else 1 for r in results)
+
+
+def chain_tracking(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
+    """One row per joint: its link angle against its reference, and |e1| on a log axis."""
+    n = n_joints(results)
+    fig, axes = plt.subplots(n, 2, figsize=(11, 2.6 * n + 0.6), sharex=True, squeeze=False)
+    for j in range(n):
+        ax, ax_e = axes[j]
+        ref = next(
+            joint_signal(r, "q_ld", j) for r in results if joint_signal(r, "q_l", j) is not None
+        )
+        ax.plot(results[0].time, ref, label=f"$q_{{ld,{j}}}$", **REF_STYLE)
+        for i, r in enumerate(results):
+            q, e = joint_signal(r, "q_l", j), joint_signal(r, "e1", j)
+            if q is None:
+                continue
+            ax.plot(r.time, q, color=colour(i), lw=1.1, zorder=3 - 0.1 * i, label=label(r))
+            ax_e.semilogy(r.time, np.abs(e) + 1e-12, color=colour(i), lw=0.8, label=label(r))
+        for a in (ax, ax_e):
+            mark_events(a, results, text=a is ax and j == 0)
+            a.grid(alpha=0.3)
+        ax.set_ylabel(f"joint {j}: $q_l$ [rad]")
+        ax_e.set_ylabel(f"joint {j}: $|e_1|$ [rad]")
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    axes[0, 0].set_title("link angles against their references")
+    axes[0, 1].set_title("tracking error (log)")
+    for a in axes[-1]:
+        a.set_xlabel("time [s]")
+    fig.suptitle("Per-joint tracking")
+    return _save(fig, out / f"chain_tracking.{fmt}")
+
+
+def chain_torques(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
+    """One row per joint: the applied torque over the run, and a zoom on its end."""
+    n = n_joints(results)
+    t_end = max(float(r.time[-1]) for r in results)
+    span = _zoom_span(results, t_end)
+    fig, axes = plt.subplots(n, 2, figsize=(11, 2.6 * n + 0.6), squeeze=False)
+    for j in range(n):
+        for ax, zoom in zip(axes[j], (False, True), strict=True):
+            for i, r in enumerate(results):
+                tau = joint_signal(r, "tau", j)
+                if tau is None:
+                    continue
+                sel = r.time >= t_end - span if zoom else slice(None)
+                ax.plot(r.time[sel], tau[sel], color=colour(i), lw=0.9, label=label(r))
+            ax.grid(alpha=0.3)
+            ax.set_ylabel(f"joint {j}: $\\tau$ [N m]")
+        mark_events(axes[j, 0], results, text=j == 0)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    axes[0, 0].set_title("applied torque over the run")
+    axes[0, 1].set_title(f"zoom: the last {span:.3g} s")
+    for a in axes[-1]:
+        a.set_xlabel("time [s]")
+    fig.suptitle("Per-joint torques")
+    return _save(fig, out / f"chain_torques.{fmt}")
+
+
 def all_figures(results: list[SimResult], out: str | Path, fmt: str = "png") -> list[Path]:
-    """Fig. 1-4 of the paper, torque, networks and adaptation, for one or several runs."""
+    """Fig. 1-4 of the paper, torque, networks and adaptation, for one or several runs; for
+    chains, per-joint tracking and torques instead."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = [r for r in results if r.time.size > 1]
     if not results:
         return []
+    if any(is_chain(r) for r in results):
+        written = [
+            chain_tracking(results, out, fmt),
+            chain_torques(results, out, fmt),
+            comparison_bars(results, out, fmt) if len(results) > 1 else None,
+        ]
+        return [w for w in written if w is not None]
     written = [
         _states(results, out, fmt, "link"),
         _states(results, out, fmt, "motor"),

@@ -67,7 +67,7 @@ def test_christoffel_gravity_and_skew_symmetry(n):
     for _ in range(5):
         p = random_chain(n)
         q, dq = RNG.normal(size=n), RNG.normal(size=n)
-        M, C, g = ch.matrices(p, q, dq)
+        _, C, g = ch.matrices(p, q, dq)
         dM = np.zeros((n, n, n))  # dM[i] = dM/dq_i
         dV = np.zeros(n)
         for i in range(n):
@@ -263,7 +263,9 @@ def test_one_link_chain_under_uncertainty_is_the_single_link():
     """The same with drift, a step, a disturbance sine, random torques, noise and actuator
     limits: the chain's per-link encodings of them reduce to the single link's."""
     unc = {
-        "parameters": {"stiffness": {"drift": {"amplitude": 0.2}, "steps": [{"time": 1.0, "change": 0.1}]}},
+        "parameters": {
+            "stiffness": {"drift": {"amplitude": 0.2}, "steps": [{"time": 1.0, "change": 0.1}]}
+        },
         "disturbances": {
             "link": {"sines": [{"amplitude": 0.01, "frequency": 3.0}]},
             "motor": {"random": {"std": 0.01, "seed": 4}},

@@ -228,11 +228,13 @@ def test_trace_layout_is_plain_hdf5(tmp_path, cnn):
     with h5py.File(out / "trace.h5", "r") as f:
         assert f["time"].attrs["units"] == "s"
         assert f["q_l"].attrs["units"] == "rad"
-        assert f["q_l"].dims[0][0].name == "/time"
+        assert f["q_l"].dims[0][0].name == "/time" and f["q_l"].dims[1][0].name == "/joint"
+        assert f["q_l"].shape == (f["time"].shape[0], 1) and list(f["joint"][()]) == [0]
+        assert f.attrs["plant_kind"] == "single-link" and f.attrs["joints"] == 1
         assert f["tau"].compression == "gzip" and f["tau"].chunks
         assert yaml.safe_load(f.attrs["experiment_yaml"])["name"] == "paper-cnn"
         assert f.attrs["fjm_version"] and f.attrs["created"]
-        assert f.attrs["format"] == "fjm-trace/2" and f.attrs["Conventions"] == "CF-1.8"
+        assert f.attrs["format"] == "fjm-trace/3" and f.attrs["Conventions"] == "CF-1.8"
 
 
 def test_trace_opens_in_xarray_with_time_and_units(tmp_path, cnn):
@@ -244,37 +246,42 @@ def test_trace_opens_in_xarray_with_time_and_units(tmp_path, cnn):
 
     r = read_trace(out / "trace.h5")
     with xr.open_dataset(out / "trace.h5", engine="h5netcdf") as ds:
-        assert list(ds.coords) == ["time"] and ds.time.attrs["units"] == "s"
+        assert set(ds.coords) == {"time", "joint"} and ds.time.attrs["units"] == "s"
         assert set(ds.data_vars) == set(r.signals) - {"time"}
         for name in ds.data_vars:
-            assert ds[name].dims == ("time",) and ds[name].attrs["units"] == r.units[name]
-            np.testing.assert_array_equal(ds[name].values, r[name])
+            assert ds[name].dims == ("time", "joint") and ds[name].attrs["units"] == r.units[name]
+            np.testing.assert_array_equal(ds[name].values[:, 0], r[name])
         assert ds.attrs["Conventions"] == "CF-1.8"
 
 
-def test_old_traces_still_read_and_plot(tmp_path, cnn):
-    """fjm-trace/1 kept the signals under /signals/: the reader and fjm plot take it."""
+@pytest.mark.parametrize("fmt", ["fjm-trace/1", "fjm-trace/2"])
+def test_old_traces_still_read_and_plot(tmp_path, cnn, fmt):
+    """fjm-trace/1 kept 1-D signals under /signals/, fjm-trace/2 at the root: the reader and
+    fjm plot take both, and read them as the new layout."""
     out = tmp_path / "run"
     assert invoke("run", cnn, "--out", out, "-q").exit_code == 0
     old = tmp_path / "old" / "trace.h5"
     old.parent.mkdir()
     with h5py.File(out / "trace.h5", "r") as src, h5py.File(old, "w") as dst:
         for k, v in src.attrs.items():
-            dst.attrs[k] = v
-        dst.attrs["format"] = "fjm-trace/1"
+            if k not in ("plant_kind", "joints"):
+                dst.attrs[k] = v
+        dst.attrs["format"] = fmt
         t = dst.create_dataset("time", data=src["time"][()])
         t.attrs["units"] = "s"
         t.make_scale("time")
-        g = dst.create_group("signals")
+        g = dst.create_group("signals") if fmt == "fjm-trace/1" else dst
         for name, ds in src.items():
-            if isinstance(ds, h5py.Dataset) and name != "time":
-                d = g.create_dataset(name, data=ds[()])
+            if isinstance(ds, h5py.Dataset) and name not in ("time", "joint"):
+                d = g.create_dataset(name, data=ds[()][:, 0])
                 d.attrs["units"] = ds.attrs["units"]
                 d.dims[0].attach_scale(t)
     from fjm_cli.trace import read_trace
 
     a, b = read_trace(out / "trace.h5"), read_trace(old)
     assert a.signals.keys() == b.signals.keys() and a.metrics == b.metrics
+    for name in a.signals:
+        np.testing.assert_array_equal(a[name], b[name])
     r = invoke("plot", old)
     assert r.exit_code == 0 and (old.parent / "fig4_tracking_error.png").exists()
 
