@@ -20,7 +20,9 @@ State z[4i:4i+4] = [q_i, q_i', theta_i, theta_i'] per joint: joint i of the chai
 layout of the single link (``fjm_cli.plant``), which is the chain with n = 1,
 D = inertia + mass com_distance^2 and l = com_distance.
 
-Nothing here allocates: the loop passes its scratch arrays in (``ChainWork``).
+Nothing here allocates: the loop passes its scratch arrays in (``ChainWork``). The pieces of
+the right-hand side are inlined into the loop (``jit_inline``): as calls they cost about a
+third of a two-link run without a controller (measured).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fjm_cli._jit import jit
+from fjm_cli._jit import jit, jit_inline
 
 # link parameters, in the row order of ChainParams.links
 MASS, LENGTH, COM, INERTIA, STIFFNESS, MOTOR_INERTIA = range(6)
@@ -85,7 +87,7 @@ def coefficients(links: np.ndarray, mu: np.ndarray, beta: np.ndarray) -> None:
         beta[j] = links[MASS, j] * links[COM, j] + links[LENGTH, j] * outer
 
 
-@jit
+@jit_inline
 def absolute(z: np.ndarray, phi: np.ndarray, dphi: np.ndarray) -> None:
     """phi = T q and phi' = T q' from the state z (q_i = z[4i], q_i' = z[4i + 1])."""
     a = 0.0
@@ -97,36 +99,40 @@ def absolute(z: np.ndarray, phi: np.ndarray, dphi: np.ndarray) -> None:
         dphi[i] = da
 
 
-@jit
-def mass_matrix(links: np.ndarray, mu: np.ndarray, phi: np.ndarray, M: np.ndarray) -> None:
-    """M(q) = T' M^phi T: M_ab = sum_{j >= a} sum_{k >= b} M^phi_jk (suffix sums)."""
-    n = phi.shape[0]
-    for j in range(n):
+@jit_inline
+def _suffix_sums(M: np.ndarray) -> None:
+    """M_ab := sum_{j >= a} sum_{k >= b} M_jk, in place."""
+    n = M.shape[0]
+    for j in range(n - 2, -1, -1):
         for k in range(n):
-            M[j, k] = mu[j, k] * np.cos(phi[j] - phi[k]) + (links[INERTIA, j] if j == k else 0.0)
-    for j in range(n - 1, -1, -1):  # suffix sums along both axes
-        for k in range(n - 1, -1, -1):
-            if j + 1 < n:
-                M[j, k] += M[j + 1, k]
-    for j in range(n - 1, -1, -1):
+            M[j, k] += M[j + 1, k]
+    for j in range(n):
         for k in range(n - 2, -1, -1):
             M[j, k] += M[j, k + 1]
 
 
-@jit
-def bias(links: np.ndarray, mu: np.ndarray, beta: np.ndarray, gravity: float, phi, dphi, h) -> None:
-    """h = C(q, q') q' + g(q) = T' (C^phi phi' + g^phi)."""
+@jit_inline
+def mass_and_bias(links, mu, beta, gravity: float, phi, dphi, M, h) -> None:
+    """M = M(q) = T' M^phi T and h = C(q, q') q' + g(q) = T' (C^phi phi' + g^phi) in one
+    pass: one sine and one cosine per pair of links (M^phi is symmetric in j, k and the sine
+    of C^phi antisymmetric), one sine per link."""
     n = phi.shape[0]
-    acc = 0.0
-    for j in range(n - 1, -1, -1):
-        s = gravity * beta[j] * np.sin(phi[j])
-        for k in range(n):
-            s += mu[j, k] * np.sin(phi[j] - phi[k]) * dphi[k] * dphi[k]
-        acc += s  # T' sums the absolute-angle forces of the links beyond
-        h[j] = acc
+    for j in range(n):
+        M[j, j] = mu[j, j] + links[INERTIA, j]
+        h[j] = gravity * beta[j] * np.sin(phi[j])
+    for j in range(n):
+        for k in range(j + 1, n):
+            d = phi[j] - phi[k]
+            c, s = np.cos(d), np.sin(d)
+            M[j, k] = M[k, j] = mu[j, k] * c
+            h[j] += mu[j, k] * s * dphi[k] * dphi[k]
+            h[k] -= mu[j, k] * s * dphi[j] * dphi[j]
+    _suffix_sums(M)
+    for j in range(n - 2, -1, -1):
+        h[j] += h[j + 1]
 
 
-@jit
+@jit_inline
 def ldl_solve(M: np.ndarray, b: np.ndarray) -> None:
     """b := M^-1 b for symmetric positive definite M, factorised in place as L D L' (M := L
     below the diagonal, D on it): no square roots, so that n = 1 is the division b / M."""
@@ -153,7 +159,7 @@ def ldl_solve(M: np.ndarray, b: np.ndarray) -> None:
         b[i] = s
 
 
-@jit
+@jit_inline
 def chain_rhs(
     z: np.ndarray,
     tau: np.ndarray,
@@ -162,15 +168,17 @@ def chain_rhs(
     p: ChainParams,
     w: ChainWork,
     dz: np.ndarray,
+    varying: bool = True,
 ) -> None:
     """dz[0:4n] of the module's equations with the parameters in w.links (time-varying ones
-    applied by the caller) and the torques tau, d_link, d_motor [N m] per joint."""
+    applied by the caller) and the torques tau, d_link, d_motor [N m] per joint. Without
+    ``varying``, w.mu and w.beta already hold the coefficients of w.links."""
     links = w.links
     n = links.shape[1]
-    coefficients(links, w.mu, w.beta)
+    if varying:
+        coefficients(links, w.mu, w.beta)
     absolute(z, w.phi, w.dphi)
-    mass_matrix(links, w.mu, w.phi, w.M)
-    bias(links, w.mu, w.beta, p.gravity, w.phi, w.dphi, w.b)
+    mass_and_bias(links, w.mu, w.beta, p.gravity, w.phi, w.dphi, w.M, w.b)
     for i in range(n):
         spring = links[STIFFNESS, i] * (z[4 * i] - z[4 * i + 2])  # joint torque [N m]
         w.b[i] = d_link[i] - w.b[i] - spring

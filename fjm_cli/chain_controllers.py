@@ -269,7 +269,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
     L = c.law
     w = c.work
     # the nominal model's link accelerations at the measured state (no torque needed for them)
-    ch.chain_rhs(xm, c.zero, c.zero, c.zero, c.nominal, w, c.a0)
+    ch.chain_rhs(xm, c.zero, c.zero, c.zero, c.nominal, w, c.a0, False)
     ch.absolute(xm, w.phi, w.dphi)
     size = 2 * nb + 4
     for i in range(n):

@@ -145,7 +145,8 @@ def chain_loop_rhs(
         else:
             w.tau[i] = min(m.max_torque[i], max(-m.max_torque[i], w.tau_cmd[i]))
     chain_params_at(t, t_step, m.plant.links, u, w.work.links)
-    ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz)
+    varying = u.param_terms.shape[0] > 0
+    ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, varying)
 
 
 @jit
@@ -270,6 +271,7 @@ class ChainSystem:
             self.held = np.zeros((0, 6 * n))
         work = ch.new_work(n)
         work.links[:] = self.plant.links
+        ch.coefficients(work.links, work.mu, work.beta)
         self.scratch = ChainScratch(
             np.zeros(n), np.zeros(4 * n), np.zeros((3, nz)), np.zeros(nz), np.zeros((3, n, 5)),
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), work,

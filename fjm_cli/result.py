@@ -53,12 +53,18 @@ class SimResult:
         """The signals as a pandas DataFrame indexed by time [s]; units in ``df.attrs``."""
         import pandas as pd
 
-        df = pd.DataFrame(
-            {k: v for k, v in self.signals.items() if k != "time"},
-            index=pd.Index(self.time, name="time"),
-        )
+        cols: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
+        for k, v in self.signals.items():
+            if k == "time":
+                continue
+            if v.ndim == 1:
+                cols[k], units[k] = v, self.units.get(k, "")
+            for j in range(v.shape[1] if v.ndim == 2 else 0):  # a chain: name[j] per joint
+                cols[f"{k}[{j}]"], units[f"{k}[{j}]"] = v[:, j], self.units.get(k, "")
+        df = pd.DataFrame(cols, index=pd.Index(self.time, name="time"))
         df.attrs = {
-            "units": {k: self.units.get(k, "") for k in df.columns},
+            "units": units,
             "name": self.name,
             "status": self.status,
             "metrics": dict(self.metrics),
@@ -66,8 +72,9 @@ class SimResult:
         return df
 
     def to_xarray(self):
-        """The signals as an xarray Dataset: time as a coordinate, units and long names as
-        attributes (the layout of trace.h5), the metrics in ``ds.attrs``."""
+        """The signals as an xarray Dataset: time as a coordinate (and joint, for a chain),
+        units and long names as attributes (the layout of trace.h5), the scalar metrics in
+        ``ds.attrs``."""
         import xarray as xr
 
         from fjm_cli.trace import LONG_NAMES
@@ -76,10 +83,20 @@ class SimResult:
             return {"units": self.units.get(k, ""), "long_name": LONG_NAMES.get(k, k)}
 
         time = xr.Variable("time", self.time, {**attrs("time"), "axis": "T"})
-        data = {k: xr.Variable("time", v, attrs(k)) for k, v in self.signals.items() if k != "time"}
+        data = {
+            k: xr.Variable("time" if v.ndim == 1 else ("time", "joint"), v, attrs(k))
+            for k, v in self.signals.items()
+            if k != "time"
+        }
+        coords = {"time": time}
+        if any(v.ndim == 2 for v in self.signals.values()):
+            joints = next(v.shape[1] for v in self.signals.values() if v.ndim == 2)
+            coords["joint"] = xr.Variable("joint", np.arange(joints), {"long_name": "joint"})
         meta = {"name": self.name, "status": self.status, "Conventions": "CF-1.8"}
-        meta.update({f"metric_{k}": v for k, v in self.metrics.items() if v is not None})
-        return xr.Dataset(data, coords={"time": time}, attrs=meta)
+        meta.update(
+            {f"metric_{k}": v for k, v in self.metrics.items() if isinstance(v, int | float | str)}
+        )
+        return xr.Dataset(data, coords=coords, attrs=meta)
 
 
 def controller_label(experiment: dict[str, Any]) -> str:

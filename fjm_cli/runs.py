@@ -113,6 +113,10 @@ def _first_difference(a: Any, b: Any, path: str) -> str:
         for k in list(a) + [k for k in b if k not in a]:
             if a.get(k) != b.get(k):
                 return _first_difference(a.get(k), b.get(k), f"{path}.{k}")
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            if x != y:
+                return _first_difference(x, y, f"{path}[{i}]")
     return f"{path} ({b!r} vs {a!r})"
 
 
@@ -200,10 +204,33 @@ def gate(rows: list[Row], metrics: list[str]) -> tuple[bool, list[str]]:
     return not reasons, reasons
 
 
+def joint_table(
+    rows: list[Row], keys: tuple[str, ...] = METRIC_KEYS
+) -> tuple[list[str], list[list]]:
+    """Header and rows, one per run and joint, of the runs with per-joint metrics (chains)."""
+    header = ["experiment", "network", "joint", *keys]
+    body = []
+    for r in rows:
+        per = r.metrics.get("per_joint")
+        if r.metrics["status"] != "ok" or not per:
+            continue
+        for j in range(len(per[keys[0]])):
+            body.append([r.name, r.network, j, *(per[k][j] for k in keys)])
+    return header, body
+
+
 def write_comparison(folder: Path, results: list[SimResult]) -> tuple[list[str], list[list]]:
+    """comparison.csv and comparison.md (for chains each metric is the worst joint; the
+    per-joint values follow in comparison.md and in comparison_joints.csv)."""
     header, body = table(rows_of(results))
     write_text(folder / "comparison.csv", to_csv(header, body))
-    write_text(folder / "comparison.md", to_markdown(header, body))
+    text = to_markdown(header, body)
+    jh, jb = joint_table(rows_of(results))
+    if jb:
+        write_text(folder / "comparison_joints.csv", to_csv(jh, jb))
+        text += "\nPer joint (the table above shows the worst joint of each metric):\n\n"
+        text += to_markdown(jh, jb)
+    write_text(folder / "comparison.md", text)
     for r in results:
         write_run_files(folder / "runs" / r.name, r)
     return header, body

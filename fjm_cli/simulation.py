@@ -154,6 +154,7 @@ def build_chain_controller(
         chain.coefficients(links, mu, beta)
         work = chain.new_work(n)
         work.links[:] = links
+        chain.coefficients(links, work.mu, work.beta)
         ai = c.adaptive_inertia
         g1, g2 = c.adaptation.gamma
         ctrl = cc.ModelNeuralChainCtl(

@@ -228,11 +228,21 @@ def step_progress(bar: LazyProgress) -> Callable[[int, int], None]:
 def metrics_table(metrics: dict[str, Any], title: str) -> Table:
     from fjm_cli.metrics import METRIC_UNITS
 
+    def fmt(v: Any) -> str:
+        return "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
+
+    per = metrics.get("per_joint") or {}
+    n = len(next(iter(per.values()))) if per else 0
     t = Table(title=title, show_header=True, header_style="bold")
     t.add_column("metric")
-    t.add_column("value", justify="right")
+    t.add_column("value" if not n else "worst joint", justify="right")
+    for j in range(n):
+        t.add_column(f"joint {j}", justify="right")
     t.add_column("unit")
     for k, v in metrics.items():
-        shown = "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
-        t.add_row(k, shown, METRIC_UNITS.get(k, "s" if k in {"t_end", "diverged_at"} else ""))
+        if k == "per_joint":
+            continue
+        joints = [fmt(x) for x in per[k]] if k in per else [""] * n
+        unit = METRIC_UNITS.get(k, "s" if k in {"t_end", "diverged_at"} else "")
+        t.add_row(k, fmt(v), *joints, unit)
     return t
