@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test test-floors lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune clean
+.PHONY: help install test test-floors lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune chain clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -89,6 +89,15 @@ ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/
 
 robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
 	$(BIN)/python -m fjm_cli.robust_study --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
+
+CHAIN := $(sort $(wildcard configs/chain/2link-*.yaml))
+
+chain: $(STAMP)  ## two-link chain: every controller compared, per-joint figures, gain sweeps of the CNN and the PD
+	$(FJM) compare $(CHAIN) --out results/chain/compare --force
+	$(FJM) sweep configs/chain/2link-neural.yaml --out results/chain/sweep-neural \
+		--param '$(GAINS)' --param $(LEAKAGES)
+	$(FJM) sweep configs/chain/2link-pd.yaml --out results/chain/sweep-pd \
+		--param controller.kp=25,50,100,200,400 --param controller.kd=5,10,20,40,80
 
 TUNED := $(foreach k,1 2 3 4,--param controller.gains.k$(k)=0.5..3.0)
 

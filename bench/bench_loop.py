@@ -126,6 +126,54 @@ def time_compiled(repeats: int = 7) -> tuple[float, float, float]:
     return min(times), statistics.median(times), itae
 
 
+CHAIN_RUNS = (
+    ("2-link CNN (configs/chain/2link-neural.yaml)", "configs/chain/2link-neural.yaml", []),
+    (
+        "2-link CNN, leakage 0.2 (bounded for 30 s)",
+        "configs/chain/2link-neural.yaml",
+        ["controller.adaptation.leakage=0.2"],
+    ),
+    ("2-link model-neural", "configs/chain/2link-model-neural.yaml", []),
+    ("2-link PD", "configs/chain/2link-pd.yaml", []),
+)
+
+
+def best_time(path: str, sets: list[str], repeats: int = 5) -> tuple[float, int, str]:
+    """(best wall time, steps completed, status) of simulate(record=False), after a warm-up."""
+    from fjm_cli.config import load_experiment
+    from fjm_cli.simulation import simulate
+
+    exp = load_experiment(ROOT / path, sets)
+    simulate(exp, record=False)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = simulate(exp, record=False)
+        times.append(time.perf_counter() - t0)
+    return min(times), round(r.t_end / exp.simulation.dt), r.status
+
+
+def time_chains() -> list[dict]:
+    """Each chain run against the single-link paper run, timed alternately in this process:
+    the ratio of whole runs and of the time per step (a diverged run stops early)."""
+    single, single_steps, _ = best_time("configs/paper/cnn.yaml", [])
+    out = []
+    for label, path, sets in CHAIN_RUNS:
+        t, steps, status = best_time(path, sets)
+        single = min(single, best_time("configs/paper/cnn.yaml", [], 3)[0])
+        out.append({"run": label, "status": status, "steps": steps, "wall_s": t})
+    for row in out:  # every ratio against the best single-link time of the whole series
+        row["single_s"] = single
+        row["ratio"] = row["wall_s"] / single
+        row["ratio_per_step"] = (row["wall_s"] / row["steps"]) / (single / single_steps)
+        print(
+            f"{row['run']}: {row['status']} after {row['steps']} steps, {row['wall_s']:.3f} s; "
+            f"{row['ratio']:.2f}x the single-link paper run ({single:.3f} s), "
+            f"{row['ratio_per_step']:.2f}x per step (target <= 3x)"
+        )
+    return out
+
+
 def main() -> None:
     compiled, median, itae = time_compiled()
     print(
@@ -158,7 +206,9 @@ def main() -> None:
             f"(target <= 1.15x: {versus['ratio'] <= 1.15}); ITAE {versus['itae_this']:.10f} "
             f"vs {versus['itae_baseline']:.10f}"
         )
+    chains = time_chains()
     report = {
+        "chain": chains,
         "versus_baseline": versus,
         "compiled_loop_s": compiled,
         "compiled_loop_median_s": median,
