@@ -17,6 +17,8 @@ from fjm_cli import config as c
 SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("", c.Experiment),
     ("plant", c.PlantConfig),
+    ("plant (kind: chain)", c.ChainPlantConfig),
+    ("plant.links[]", c.LinkConfig),
     ("reference (kind: sine)", c.SineReference),
     ("reference (kind: multisine)", c.MultisineReference),
     ("reference.terms[]", c.SineTerm),
@@ -40,6 +42,7 @@ SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("uncertainty.disturbances.<link|motor>.sines[]", c.SineTorque),
     ("uncertainty.disturbances.<link|motor>.steps[]", c.StepTorque),
     ("uncertainty.disturbances.<link|motor>.random", c.RandomTorque),
+    ("uncertainty", c.Uncertainty),
     ("uncertainty.noise", c.Noise),
     ("uncertainty.actuator", c.Actuator),
 ]
@@ -71,7 +74,14 @@ def reference_markdown() -> str:
     lines: list[str] = []
     for prefix, model in SECTIONS:
         for name, field in model.model_fields.items():
-            if _is_section(field.annotation) and name not in {"terms", "steps", "ramps", "sines"}:
+            if _is_section(field.annotation) and name not in {
+                "terms",
+                "steps",
+                "ramps",
+                "sines",
+                "links",
+                "reference",
+            }:
                 continue
             if name in {"steps", "ramps", "sines"}:
                 continue  # listed as their own sections

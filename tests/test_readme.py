@@ -106,6 +106,19 @@ def test_the_yaml_example_is_a_valid_overlay(workdir):
     assert out.returncode == 0, out.stderr
 
 
+def test_the_chain_example_is_a_valid_experiment(workdir):
+    """The chain section's YAML runs as written (for 12 s, past its mass step)."""
+    (example,) = [b for b in blocks("yaml") if b.startswith("name: my-arm")]
+    f = workdir / "my-arm.yaml"
+    f.write_text(example)
+    out = subprocess.run(
+        [sys.executable, "-m", "fjm_cli.cli.main", "run", str(f), "-q", "--out", "my-arm",
+         "--set", "simulation.duration=12.0", "--set", "simulation.steady_state_from=6.0"],
+        cwd=workdir, capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+
+
 def test_every_python_block_runs(workdir):
     """After `make paper` (its recipe, run here without figures), every Python block runs."""
     paper = [
