@@ -143,14 +143,15 @@ def energy_drift(exp: dict) -> float:
 
 
 def test_energy_is_conserved_to_the_rk4_error():
-    """tau = 0, no damping: the total energy drifts by at most 1e-9 relative over 10 s at
-    dt = 1e-4 (2 links, released far from rest), and the drift falls with dt^4."""
+    """tau = 0, no damping: the total energy drifts by at most 1e-10 relative over 10 s at
+    dt = 1e-4 (2 links released far from rest; measured 3.9e-12), and the drift falls with
+    the step like RK4's global error, dt^4 (measured order 4.4 between 2e-4 and 1e-4)."""
     state = np.array([0.8, 0.0, 0.5, 0.0, -0.6, 1.0, -0.2, 0.0])
     fine = energy_drift(free_chain(2, 1e-4, 10.0, state))
-    assert fine < 1e-9
-    coarse = energy_drift(free_chain(2, 4e-4, 10.0, state))
-    order = np.log(coarse / fine) / np.log(4.0)
-    assert 3.5 < order < 4.5, (fine, coarse, order)
+    assert fine < 1e-10
+    coarse = energy_drift(free_chain(2, 2e-4, 10.0, state))
+    order = np.log(coarse / fine) / np.log(2.0)
+    assert 3.5 < order < 5.0, (fine, coarse, order)
 
 
 @pytest.mark.parametrize("n", [2, 3])
@@ -161,7 +162,9 @@ def test_chain_agrees_with_dop853(n, kind):
     # light links (the paper's link, each), where the paper's neural controller stays bounded
     p = random_chain(n, np.random.default_rng(11))
     p.links[:] = np.array([[0.2, 0.05, 0.02, 1.27e-3, 7.47, 0.216]]).T * np.linspace(1, 0.7, n)
-    state = np.zeros(4 * n)  # at rest: the paper's controller diverges from a link offset
+    state = np.zeros(4 * n)
+    if kind in ("none", "pd"):  # released away from rest (the paper's CNN diverges from it)
+        state[0::4], state[2::4] = 0.3, -0.2
     ctrl = {"kind": kind}
     if kind == "pd":
         ctrl.update(kp=50.0, kd=5.0)
@@ -188,6 +191,7 @@ def test_chain_agrees_with_dop853(n, kind):
     status, k = loop.run(z, 0, 20000, 1e-4, 20000, 1.0, 1e6, rec, acc)
     assert status == 0 and k == 20000
     err = np.abs(z - ref.y[:, -1]).max() / max(1.0, np.abs(ref.y[:, -1]).max())
+    print(f"{kind} n={n}: max error against DOP853 {err:.1e}")
     assert err < 1e-6, err
 
 
@@ -197,12 +201,15 @@ def test_chain_agrees_with_dop853(n, kind):
 SINGLE = {"link_inertia": 2.0**-10, "motor_inertia": 0.25, "mass": 0.25, "com_distance": 2.0**-6}
 
 
-def one_link_pair(controller: dict, uncertainty: dict | None = None) -> tuple[dict, dict]:
+def one_link_pair(
+    controller: dict, uncertainty: dict | None = None, x0: list[float] | None = None
+) -> tuple[dict, dict]:
     """The same experiment as a single link and as a chain of one link:
     D = inertia + mass com_distance^2, l = com_distance."""
+    x0 = x0 or [0.0, 0.0, 0.0, 0.0]
     m, c = SINGLE["mass"], SINGLE["com_distance"]
     single = {
-        "plant": {**SINGLE, "gravity": 9.75, "stiffness": 7.5, "initial_state": [0, 0, 0, 0]},
+        "plant": {**SINGLE, "gravity": 9.75, "stiffness": 7.5, "initial_state": x0},
         "controller": controller,
         "simulation": {"duration": 5.0, "steady_state_from": 2.0, "record_every": 50},
         "uncertainty": uncertainty or {},
@@ -214,7 +221,7 @@ def one_link_pair(controller: dict, uncertainty: dict | None = None) -> tuple[di
         "inertia": SINGLE["link_inertia"] - m * c * c,
         "stiffness": 7.5,
         "motor_inertia": SINGLE["motor_inertia"],
-        "initial_state": [0, 0, 0, 0],
+        "initial_state": x0,
     }
     chain = copy.deepcopy(single)
     chain["plant"] = {"kind": "chain", "gravity": 9.75, "links": [link]}
@@ -255,7 +262,9 @@ def assert_same_run(a, b, disturbed: bool = False) -> None:
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_one_link_chain_is_the_single_link(kind):
     """A chain of one link gives the single-link result to 1e-12, for every controller kind."""
-    single, chain = one_link_pair(KINDS[kind])
+    # away from rest where the controller allows it (the paper's CNN diverges from an offset)
+    x0 = None if KINDS[kind]["kind"] == "neural" else [0.05, 0.0, -0.02, 0.0]
+    single, chain = one_link_pair(KINDS[kind], x0=x0)
     assert_same_run(simulate(single), simulate(chain))
 
 
