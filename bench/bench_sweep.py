@@ -1,8 +1,10 @@
 """Benchmark: sweep throughput on all cores against the single-process compiled loop.
 
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
-k1..k4 drawn in 1.5..2.0, all bounded) with a process pool, and reports points/s and the
-parallel efficiency: throughput / (cores / time of one run), both measured in this run.
+k1..k4 drawn in 1.5..2.0, all bounded) with a process pool, twice in this run: one point per
+unit of work (--batch 1, the scalar loop) and in batches (the vectorised loop,
+fjm_cli.batch_loop). Reports points/s of both, their ratio, the parallel efficiency of the
+scalar sweep (throughput / (cores / time of one run)), and that both gave the same rows.
 Writes results/bench/sweep.json.
 """
 
@@ -29,19 +31,31 @@ def main() -> None:
     for _ in range(3):
         simulate(CONFIG, record=False)
     single = (time.perf_counter() - t0) / 3
-    out = ROOT / "results" / "bench" / "sweep"
-    shutil.rmtree(out, ignore_errors=True)
-    t0 = time.perf_counter()
-    _, prog = run_sweep(CONFIG, ["controller.gains.*=1.5..2.0"], out, jobs=jobs, random=n, seed=1)
-    wall = time.perf_counter() - t0
-    rate = n / wall
     ideal = jobs / single
     print(f"one run, one process: {single:.3f} s  -> ideal {ideal:.1f} points/s on {jobs} cores")
+    walls, rows = {}, {}
+    for label, batch in (("scalar (--batch 1)", 1), ("batched", None)):
+        out = ROOT / "results" / "bench" / f"sweep-{'scalar' if batch == 1 else 'batched'}"
+        shutil.rmtree(out, ignore_errors=True)
+        t0 = time.perf_counter()
+        _, prog = run_sweep(
+            CONFIG, ["controller.gains.*=1.5..2.0"], out, jobs=jobs, random=n, seed=1, batch=batch
+        )
+        walls[label] = time.perf_counter() - t0
+        rows[label] = sorted((out / "results.csv").read_text().splitlines())
+        rate = n / walls[label]
+        print(
+            f"sweep of {n} points, --jobs {jobs}, {label}: {walls[label]:.1f} s = "
+            f"{rate:.2f} points/s ({rate / ideal:.0%} of the scalar ideal); "
+            f"diverged {prog.diverged}, errors {prog.errors}"
+        )
+    wall, fast = walls["scalar (--batch 1)"], walls["batched"]
+    rate = n / wall
+    same = rows["scalar (--batch 1)"] == rows["batched"]
     print(
-        f"sweep of {n} points, --jobs {jobs}: {wall:.1f} s = {rate:.2f} points/s "
-        f"({rate / ideal:.0%} of ideal); diverged {prog.diverged}, errors {prog.errors}"
+        f"batched / scalar throughput: {wall / fast:.2f}x (target >= 3x: {wall / fast >= 3}); "
+        f"the same rows to the last digit: {same}"
     )
-    print(f"target >= 12 points/s: {rate >= 12}")
     (ROOT / "results" / "bench").mkdir(parents=True, exist_ok=True)
     from fjm_cli.atomic import write_manifest
 
@@ -53,6 +67,10 @@ def main() -> None:
                 "jobs": jobs,
                 "wall_s": wall,
                 "points_per_s": rate,
+                "batched_wall_s": fast,
+                "batched_points_per_s": n / fast,
+                "batched_over_scalar": wall / fast,
+                "same_rows": same,
                 "single_run_s": single,
                 "efficiency": rate / ideal,
             },

@@ -276,6 +276,55 @@ def run_point(
     return row
 
 
+def run_points(
+    base: dict[str, Any],
+    spec: Spec,
+    indices: list[int],
+    values: list[tuple[Any, ...]],
+    source: str,
+) -> list[dict[str, Any]]:
+    """Compute a batch of points (``fjm_cli.batch``: those sharing the batched loop's structure
+    in one vectorised loop, the others one by one); never raises. Returns their rows."""
+    from fjm_cli.batch import run_many
+
+    if len(indices) == 1:  # one point: the scalar loop, as before batches
+        return [run_point(base, spec, indices[0], values[0], source, None)]
+    log = os.environ.get("FJM_SWEEP_LOG")
+    if log:
+        with open(log, "a") as fh:
+            fh.write("".join(f"{i}\n" for i in indices))
+    rows: list[dict[str, Any]] = [dict.fromkeys(STATUS_COLUMNS) for _ in indices]
+    exps, where = [], []
+    for n, v in enumerate(values):
+        try:
+            exps.append(point_experiment(base, spec, v, source))
+            where.append(n)
+        except ExperimentError as err:
+            rows[n].update(status="error", error=str(err).replace("\n", " | "))
+    try:
+        for n, m in zip(where, run_many(exps), strict=True):
+            rows[n].update(m)
+    except Exception:  # isolate the failure: point by point, each with its own error
+        for n in where:
+            rows[n] = run_point(base, spec, indices[n], values[n], source, None)
+    return rows
+
+
+def batch_size(n_todo: int, workers: int) -> int:
+    """Points per unit of work: up to batch.MAX_BATCH, but at least two units per worker."""
+    from fjm_cli.batch import MAX_BATCH
+
+    return max(1, min(MAX_BATCH, n_todo // (2 * max(1, workers))))
+
+
+def _batches(todo: Iterator[tuple[int, tuple]], size: int) -> Iterator[tuple[list, list]]:
+    while True:
+        chunk = list(itertools.islice(todo, size))
+        if not chunk:
+            return
+        yield [i for i, _ in chunk], [v for _, v in chunk]
+
+
 # ---------------------------------------------------------------------------- the folder
 def _cell(v: Any) -> str:
     if v is None:
@@ -490,6 +539,7 @@ def run_sweep(
     scheduler: str | None = None,
     on_progress: Callable[[Progress], None] | None = None,
     overlays: list[str | Path] | None = None,
+    batch: int | None = None,
 ) -> tuple[SweepFolder, Progress]:
     """Run (or continue) a sweep into ``out``."""
     from fjm_cli.config import apply_overrides, read_with_overlays
@@ -523,15 +573,26 @@ def run_sweep(
 
         if on_progress:
             on_progress(prog)
-        # one point as a picklable call of (index, values), the same for every executor
-        task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
+        workers = min(jobs or os.cpu_count() or 1, os.cpu_count() or 1)
+        if trace_dir is None:
+            # a batch of points as a picklable call of (indices, values), for every executor
+            task = partial(run_points, base, spec, source=source)
+            size = batch or batch_size(n_todo, workers)
+            units: Iterator = _batches(iter(todo), size)
+
+            def record_unit(ii: list[int], vv: list[tuple], rows: list[dict[str, Any]]) -> None:
+                for i, v, row in zip(ii, vv, rows, strict=True):
+                    record(i, v, row)
+        else:  # a trace per point: one point per unit
+            task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
+            units, record_unit = todo, record
         if executor == "dask":
-            _run_dask(todo, task, scheduler, record)
-        elif min(jobs or os.cpu_count() or 1, os.cpu_count() or 1) == 1 or n_todo <= 1:
-            for i, v in todo:
-                record(i, v, task(i, v))
+            _run_dask(units, task, scheduler, record_unit)
+        elif workers == 1 or n_todo <= 1:
+            for i, v in units:
+                record_unit(i, v, task(i, v))
         else:
-            _run_pool(todo, task, min(jobs or os.cpu_count() or 1, os.cpu_count() or 1), record)
+            _run_pool(units, task, workers, record_unit)
         sf.finalize(points)
         return sf, prog
     finally:

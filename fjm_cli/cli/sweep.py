@@ -54,6 +54,15 @@ def sweep(
     ] = False,
     executor: ExecutorOption = "local",
     scheduler: SchedulerOption = None,
+    batch: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Points per unit of work (default: chosen, up to 16). Points that share the "
+            "paper controller's structure run in one vectorised loop; 1 runs them one by one. "
+            "The results are the same to the last bit.",
+        ),
+    ] = None,
     metric: Annotated[str, typer.Option(help="Metric of the summary and figures.")] = "itae",
     plots: Annotated[bool, typer.Option(help="Draw the sweep figure when done.")] = True,
     quiet: QuietOption = False,
@@ -108,6 +117,7 @@ def sweep(
                 scheduler,
                 show,
                 overlay,
+                batch,
             )
         summary = write_summary(out, metric)
         written = []

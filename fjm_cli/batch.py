@@ -1,0 +1,143 @@
+"""Run many experiments through the batched loop (``fjm_cli.batch_loop``) when they share its
+structure, and through ``simulate`` otherwise; the metrics are the same either way."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fjm_cli import metrics as mt
+from fjm_cli.batch_loop import BatchParams, batch_run, new_work
+from fjm_cli.closed_loop import DIVERGED
+from fjm_cli.config import Experiment, NeuralController, PlantConfig, SineReference
+from fjm_cli.simulation import build, simulate
+
+MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
+
+
+def batch_key(exp: Experiment) -> tuple | None:
+    """What a batch must share, or None when the batched loop does not cover ``exp`` (a chain,
+    another controller, any ``uncertainty:``)."""
+    unc = exp.uncertainty
+    nominal = (
+        all(getattr(unc.parameters, f) is None for f in type(unc.parameters).model_fields)
+        and unc.disturbances.link is None
+        and unc.disturbances.motor is None
+        and unc.noise is None
+        and (
+            unc.actuator is None or (unc.actuator.max_torque, unc.actuator.max_rate) == (None,) * 2
+        )
+        and unc.links is None
+    )
+    c = exp.controller
+    if not (nominal and isinstance(exp.plant, PlantConfig) and isinstance(c, NeuralController)):
+        return None
+    r = exp.reference
+    terms = 1 if isinstance(r, SineReference) else len(r.terms)
+    a = c.approximator
+    size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+    s = exp.simulation
+    return (*size, s.dt, s.n_steps, terms)
+
+
+def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
+    """The batch's parameters and its initial state Z0 (nz, B), from the scalar builder."""
+    loops = [build(e, held=False) for e in exps]
+    dt = exps[0].simulation.dt
+
+    def col(f) -> np.ndarray:
+        return np.ascontiguousarray([f(e, lp) for e, lp in zip(exps, loops, strict=True)])
+
+    c0 = loops[0].ctrl
+    terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
+    rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
+    centers = np.stack([lp.ctrl.centers for lp in loops], axis=-1)  # (nb, 4, B) or (0, 4, B)
+    P = BatchParams(
+        col(lambda e, lp: lp.model.plant.link_inertia),
+        col(lambda e, lp: lp.model.plant.motor_inertia),
+        col(lambda e, lp: lp.model.plant.mass),
+        col(lambda e, lp: lp.model.plant.com_distance),
+        col(lambda e, lp: lp.model.plant.gravity),
+        col(lambda e, lp: lp.model.plant.stiffness),
+        col(lambda e, lp: lp.ctrl.gains.k1),
+        col(lambda e, lp: lp.ctrl.gains.k2),
+        col(lambda e, lp: lp.ctrl.gains.k3),
+        col(lambda e, lp: lp.ctrl.gains.k4),
+        col(lambda e, lp: lp.ctrl.adapt.gamma1),
+        col(lambda e, lp: lp.ctrl.adapt.gamma2),
+        col(lambda e, lp: lp.ctrl.adapt.gamma3),
+        col(lambda e, lp: lp.ctrl.adapt.leakage),
+        col(lambda e, lp: lp.ctrl.adapt.eta),
+        col(lambda e, lp: lp.ctrl.adapt.alpha_min),
+        col(lambda e, lp: lp.ctrl.adapt.floor_rate),
+        np.ascontiguousarray(terms[:, 0]),
+        np.ascontiguousarray(terms[:, 1]),
+        np.ascontiguousarray(terms[:, 2]),
+        col(lambda e, lp: lp.ref.offset),
+        np.ascontiguousarray(rot[:, 0]),
+        np.ascontiguousarray(rot[:, 1]),
+        col(lambda e, lp: e.simulation.steady_state_from),
+        col(lambda e, lp: e.simulation.divergence_bound),
+        all(
+            np.array_equal(lp.ref.terms, loops[0].ref.terms)
+            and lp.ref.offset == loops[0].ref.offset
+            for lp in loops
+        ),
+        int(c0.net_kind),
+        int(c0.order),
+        int(c0.nb),
+        np.ascontiguousarray(centers),
+        col(lambda e, lp: lp.ctrl.width),
+    )
+    Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
+    return P, Z0
+
+
+def ap_rot(terms: np.ndarray, dt: float) -> np.ndarray:
+    """``reference.half_step_rotations``, the same numbers."""
+    from fjm_cli.reference import half_step_rotations
+
+    return half_step_rotations(terms, dt)
+
+
+def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
+    """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
+    P, Z = _params(exps)
+    B = len(exps)
+    W = new_work(Z.shape[0], P.nb, B)
+    s = exps[0].simulation
+    batch_run(Z, s.n_steps, s.dt, P, W)
+    out = []
+    for b in range(B):
+        if W.status[b] == DIVERGED:
+            t_end = round(int(W.steps[b]) * s.dt, 12)
+            m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end}
+            m.update(dict.fromkeys(mt.METRIC_KEYS))
+        else:
+            m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None}
+            m.update(mt.finalize(W.acc[:, b].copy()))
+        out.append(m)
+    return out
+
+
+def run_many(exps: list[Experiment], max_batch: int = MAX_BATCH) -> list[dict[str, Any]]:
+    """The metrics of every experiment, in order: batched where their keys agree (and there are
+    at least two), scalar otherwise."""
+    out: list[dict[str, Any] | None] = [None] * len(exps)
+    groups: dict[tuple, list[int]] = {}
+    for i, e in enumerate(exps):
+        key = batch_key(e)
+        if key is None:
+            out[i] = simulate(e, record=False).metrics
+        else:
+            groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        for start in range(0, len(idx), max_batch):
+            part = idx[start : start + max_batch]
+            if len(part) == 1:
+                out[part[0]] = simulate(exps[part[0]], record=False).metrics
+                continue
+            for i, m in zip(part, run_batch([exps[i] for i in part]), strict=True):
+                out[i] = m
+    return out  # type: ignore[return-value]

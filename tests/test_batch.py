@@ -1,0 +1,117 @@
+"""The batched loop (fjm_cli.batch_loop): every point equals its scalar run to the last bit,
+divergence included, and sweeps give the same rows batched or not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PAPER_CNN, short
+from typer.testing import CliRunner
+
+from fjm_cli import batch
+from fjm_cli.cli.main import app
+from fjm_cli.config import validate
+from fjm_cli.simulation import simulate
+
+
+def varied(n: int, seed: int, rbf: bool = False, shared_ref: bool = True) -> list:
+    """n experiments of one structure with every parameter drawn; some diverge (a link offset
+    at t = 0 makes the paper's controller diverge within a second: 0.05 rad the CNN, 1 rad
+    the RBF)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        e = short(PAPER_CNN, 1.5, steady_state_from=0.5)
+        e["name"] = f"p{i}"
+        e["controller"]["gains"] = {f"k{j}": float(rng.uniform(0.8, 3.0)) for j in (1, 2, 3, 4)}
+        e["controller"].setdefault("adaptation", {})["leakage"] = float(rng.uniform(0.01, 0.5))
+        e["plant"] = {
+            "stiffness": float(rng.uniform(6.0, 9.0)),
+            "initial_state": [(1.0 if rbf else 0.05) if i % 4 == 3 else 0.0, 0.0, 0.0, 0.0],
+        }
+        if rbf:
+            e["controller"]["approximator"] = {
+                "kind": "rbf", "nodes": 5, "width": float(rng.uniform(1.0, 2.0)),
+                "centers": float(rng.uniform(-0.2, 0.2)),
+            }  # fmt: skip
+        if not shared_ref:
+            e["reference"] = {
+                "kind": "multisine",
+                "terms": [
+                    {"amplitude": float(rng.uniform(0.1, 0.3)), "frequency": 1.0},
+                    {"amplitude": 0.05, "frequency": float(rng.uniform(2.0, 4.0)), "phase": 0.3},
+                ],
+            }
+        out.append(validate(e))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("rbf", "shared_ref"), [(False, True), (False, False), (True, True)], ids=["cnn", "refs", "rbf"]
+)
+def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref):
+    exps = varied(12, 1, rbf, shared_ref)
+    assert len({batch.batch_key(e) for e in exps}) == 1
+    got = batch.run_batch(exps)
+    want = [simulate(e, record=False).metrics for e in exps]
+    assert got == want  # every metric, status, t_end and diverged_at, bit for bit
+    statuses = {m["status"] for m in got}
+    assert statuses == {"ok", "diverged"}  # divergence inside the batch, neighbours unharmed
+    assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
+
+
+def test_without_noalias_the_same_bits():
+    """The batched loop compiled without the private noalias flag (the fallback) agrees."""
+    from numba import njit
+
+    from fjm_cli.batch_loop import batch_run, new_work
+
+    exps = varied(6, 2)
+    P, Z = batch._params(exps)
+    plain = njit(error_model="numpy", _nrt=False)(batch_run.py_func)
+    results = []
+    for fn in (batch_run, plain):
+        W = new_work(Z.shape[0], P.nb, len(exps))
+        z = Z.copy()
+        fn(z, exps[0].simulation.n_steps, exps[0].simulation.dt, P, W)
+        results.append((z, W.acc.copy(), W.steps.copy()))
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_run_many_batches_what_it_can_and_runs_the_rest_alone():
+    chain = validate(
+        {
+            "plant": {"kind": "chain", "links": [{"mass": 1.0, "length": 1.0, "com_distance": 0.5,
+                      "inertia": 0.1, "stiffness": 100.0, "motor_inertia": 0.5}]},
+            "controller": {"kind": "pd", "kp": 10.0, "kd": 1.0},
+            "simulation": {"duration": 0.5, "steady_state_from": 0.1},
+        }
+    )  # fmt: skip
+    noisy = short(PAPER_CNN, 0.5, steady_state_from=0.1)
+    noisy["uncertainty"] = {"noise": {"std": [1e-4, 1e-3, 1e-4, 1e-3]}}
+    exps = [*varied(3, 3), chain, validate(noisy)]
+    assert batch.batch_key(chain) is None and batch.batch_key(exps[-1]) is None
+    assert batch.run_many(exps) == [simulate(e, record=False).metrics for e in exps]
+
+
+def test_sweep_rows_are_the_same_batched_or_not(tmp_path):
+    """Through the CLI: a sweep with diverging points and a failing one inside the batches."""
+    import yaml
+
+    src = tmp_path / "cnn.yaml"
+    src.write_text(yaml.safe_dump(short(PAPER_CNN, 1.0, steady_state_from=0.5)))
+    rows = {}
+    for b in (1, 4):
+        out = tmp_path / f"b{b}"
+        r = CliRunner().invoke(
+            app,
+            ["sweep", str(src), "--param", "controller.gains.*=0.5:3.0:6",
+             "--param", "plant.initial_state.0=0,0.05",
+             "--param", "controller.adaptation.leakage=0.1,-1",
+             "--batch", str(b), "--jobs", "1", "--out", str(out), "-q", "--no-plots"],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+        rows[b] = (out / "results.csv").read_text()
+    assert rows[1] == rows[4]
+    assert ",diverged," in rows[4] and ",error," in rows[4] and ",ok," in rows[4]
