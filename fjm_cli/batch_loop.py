@@ -12,8 +12,9 @@ Transcendentals (the plant's sine, the RBF's exponential) have their own loops: 
 vector math library they are scalar calls, which would keep the rest of a loop scalar too.
 
 Compiled with ``_jit.jit_batch`` (LLVM told that the arrays do not overlap, without which it
-does not vectorise these loops). A point that diverges stops being advanced: its state keeps
-the offending value, its status and step count are its own, and its batch-mates go on.
+does not vectorise these loops). A point that diverges is done: its status, step count and
+state (the offending one) are kept; its lane goes on computing, unread, so that no loop needs a
+branch per point, and its batch-mates go on. The batch stops when every point has diverged.
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ class BatchWork(NamedTuple):
     status: np.ndarray  # (B,) int64
     steps: np.ndarray  # (B,) int64: completed steps
     acc: np.ndarray  # (N_ACC, B) the metrics accumulators
+    bad: np.ndarray  # (B,) scratch: components beyond the bound at this step
+    kept: np.ndarray  # (nz, B) the state each diverged point diverged with
 
 
 # rows of BatchWork.tmp
@@ -135,10 +138,12 @@ def batch_rhs(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ: n
             base = 1 + j * order
             for b in range(B):
                 phi[base, b] = Z[j, b]
-            for i in range(1, order):
+            if order > 1:
                 for b in range(B):
-                    prev = phi[base + i - 2, b] if i > 1 else 1.0
-                    phi[base + i, b] = 2.0 * Z[j, b] * phi[base + i - 1, b] - prev
+                    phi[base + 1, b] = 2.0 * Z[j, b] * phi[base, b] - 1.0
+            for i in range(2, order):
+                for b in range(B):
+                    phi[base + i, b] = 2.0 * Z[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
     else:  # approximators.rbf_basis
         for n in range(nb):
             for b in range(B):
@@ -205,15 +210,15 @@ def batch_rhs(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ: n
 
 
 @jit_inline
-def batch_accumulate(t: float, P: BatchParams, W: BatchWork, e_row: int, tau_row: int) -> None:
-    """``metrics.accumulate`` for every active point."""
+def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> None:
+    """``metrics.accumulate`` for every point, without branches on the point (the metrics of
+    a point that diverged are dropped: its lane may go on accumulating garbage)."""
     acc, T = W.acc, W.tmp
-    for b in range(acc.shape[1]):
-        if W.active[b] == 0:
-            continue
-        e, tau = T[e_row, b], T[tau_row, b]
-        ae = abs(e)
-        if acc[mt.COUNT, b] > 0:
+    B = acc.shape[1]
+    if not first:  # every point has the same sample count
+        for b in range(B):
+            e, tau = T[E1, b], T[TAU, b]
+            ae = abs(e)
             h = t - acc[mt.T_PREV, b]
             ae0 = abs(acc[mt.E_PREV, b])
             acc[mt.ITAE, b] += 0.5 * h * (acc[mt.T_PREV, b] * ae0 + t * ae)
@@ -221,9 +226,12 @@ def batch_accumulate(t: float, P: BatchParams, W: BatchWork, e_row: int, tau_row
             acc[mt.ISE, b] += 0.5 * h * (acc[mt.E_PREV, b] ** 2 + e * e)
             acc[mt.ENERGY, b] += 0.5 * h * (acc[mt.TAU_PREV, b] ** 2 + tau * tau)
             acc[mt.TV, b] += abs(tau - acc[mt.TAU_PREV, b])
+    for b in range(B):
+        e, tau = T[E1, b], T[TAU, b]
+        ae = abs(e)
         acc[mt.MAX_E, b] = max(acc[mt.MAX_E, b], ae)
-        if t >= P.ss_from[b]:
-            acc[mt.MAX_SS, b] = max(acc[mt.MAX_SS, b], ae)
+        ss = acc[mt.MAX_SS, b]
+        acc[mt.MAX_SS, b] = max(ss, ae) if t >= P.ss_from[b] else ss
         acc[mt.MAX_TAU, b] = max(acc[mt.MAX_TAU, b], abs(tau))
         acc[mt.T_PREV, b], acc[mt.E_PREV, b], acc[mt.TAU_PREV, b] = t, e, tau
         acc[mt.COUNT, b] += 1
@@ -244,7 +252,7 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
         t = k * dt
         batch_references(t, P, W.R, True)
         batch_rhs(Z, W.R[0], P, W, K0)
-        batch_accumulate(t, P, W, E1, TAU)
+        batch_accumulate(t, k == 0, P, W)
         for i in range(nz):
             for b in range(B):
                 zn[i, b] = Z[i, b]
@@ -257,26 +265,33 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
                     zs[i, b] = Z[i, b] + h_a * prev[i, b]
             batch_rhs(zs, W.R[1] if s < 3 else W.R[2], P, W, Ks)
         h_b = RK4_B[N_STAGES - 1] * dt
+        bad = W.bad
+        for b in range(B):
+            bad[b] = 0.0
         for i in range(nz):
             for b in range(B):
-                if W.active[b] != 0:
-                    Z[i, b] = zn[i, b] + h_b * Ks[i, b]
+                z = zn[i, b] + h_b * Ks[i, b]
+                Z[i, b] = z
+                bad[b] += 0.0 if abs(z) <= P.bound[b] else 1.0  # also catches NaN
         for b in range(B):
-            if W.active[b] == 0:
-                continue
-            bad = False
-            for i in range(nz):
-                bad |= not (abs(Z[i, b]) <= P.bound[b])  # also catches NaN
-            W.steps[b] = k + 1
-            if bad:
+            if bad[b] > 0.0 and W.active[b] != 0:  # diverged at this step: keep its state
                 W.active[b] = 0
                 W.status[b] = DIVERGED
+                W.steps[b] = k + 1
                 n_active -= 1
+                for i in range(nz):
+                    W.kept[i, b] = Z[i, b]
+    for b in range(B):
+        if W.active[b] != 0:
+            W.steps[b] = n_steps
+        else:  # the state it diverged with (the lane went on, unread)
+            for i in range(nz):
+                Z[i, b] = W.kept[i, b]
     if n_active > 0:  # the last sample, at t_n
         t = n_steps * dt
         batch_references(t, P, W.R, False)
         batch_rhs(Z, W.R[0], P, W, K0)
-        batch_accumulate(t, P, W, E1, TAU)
+        batch_accumulate(t, False, P, W)
     return n_active
 
 
@@ -286,5 +301,6 @@ def new_work(nz: int, nb: int, B: int) -> BatchWork:
     return BatchWork(
         np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)),
         np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((16, B)), np.ones(B, dtype=np.int64),
-        np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc,
+        np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
+        np.zeros((nz, B)),
     )  # fmt: skip
