@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
+	$(BIN)/python -m fjm_cli.warm
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv and install fjm with its dev tools

@@ -32,7 +32,7 @@ import numpy as np
 from numba.extending import overload
 
 from fjm_cli import chain as ch
-from fjm_cli._jit import jit, jit_inline
+from fjm_cli._jit import jit, jit_inline, jit_loop
 from fjm_cli.approximators import N_INPUTS, basis
 from fjm_cli.controller import Gains
 from fjm_cli.controllers import (
@@ -219,7 +219,7 @@ def inverse_dynamics_jets(links, gravity, mu, beta, R, jets) -> None:
         jets[3, j, 0], jets[3, j, 1], jets[3, j, 2] = acc0, acc1, acc2
 
 
-@jit_inline
+@jit_loop
 def pd_chain_law(c: PDChainCtl, xm, R, tau_cmd) -> None:
     """tau_cmd and c.out = (theta_d, theta_d', tau_ff) per joint (module docstring)."""
     inverse_dynamics_jets(c.links, c.gravity, c.mu, c.beta, R, c.jets)
@@ -254,7 +254,7 @@ L_TAU, L_V, L_N1, L_N2, L_PP, L_E2, L_E4, L_E3, L_X2D, L_X3D, L_X4D = range(11)
 L_DX3D, L_DX4D, L_AHAT, L_DDF1, L_DF2, L_A, L_IN1 = range(11, 18)
 
 
-@jit_inline
+@jit_loop
 def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
     """c.law[i] for every joint. Joint i treats A_i = b0_i (theta_i - q_i) - G_i(q)/D0_i as
     the known part of its link acceleration (b0_i = k_i/D0_i, G the nominal gravity torques,

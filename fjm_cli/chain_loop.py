@@ -149,6 +149,16 @@ def chain_loop_rhs(
     ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, varying)
 
 
+@jit_loop
+def chain_loop_rhs_call(
+    t: float, t_step: float, k: int, z, Rs, m: ChainModel, c, u: ChainUncertain, hold: bool,
+    w: ChainScratch, dz,
+) -> None:  # fmt: skip
+    """``chain_loop_rhs`` as a call, for the first stage: the loop inlines it only into the
+    other three (each inlined copy costs compile time; a call costs a little speed)."""
+    chain_loop_rhs(t, t_step, k, z, Rs, m, c, u, hold, w, dz)
+
+
 @jit
 def chain_record_row(row: int, t: float, z, dz, Rs, c, w: ChainScratch, rec) -> None:
     """Row ``row``: time, CHAIN_SIGNALS per joint (signal s of joint i in column
@@ -180,12 +190,12 @@ def chain_observe(
     Rs = w.R[0]
     hold = False
     if m.rate_limited:
-        chain_loop_rhs(t, t, k, z, Rs, m, c, u, False, w, dz)
+        chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, False, w, dz)
         for i in range(w.act.shape[0]):
             w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * st.dt, m.max_torque[i])
             w.act[i] = w.tau_hold[i]
         hold = True
-    chain_loop_rhs(t, t, k, z, Rs, m, c, u, hold, w, dz)
+    chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, hold, w, dz)
     for i in range(w.act.shape[0]):
         mt.accumulate(acc[i], t, z[4 * i] - Rs[i, 0], w.tau[i], st.ss_from)
     if row >= 0:
