@@ -6,6 +6,8 @@ ITAE as an extra state. Times are measured in this one run, on this machine; the
 matters is the ratio. The loop is also timed against a baseline version of fjm (the git
 revision FJM_BENCH_BASELINE, default a472f22: the loop before controllers became parts), run
 from an extracted copy in a subprocess of this same run, alternating with this version.
+It also times the two-link chains against the single link, and, in fresh numba caches, the
+first ``fjm run`` before and after compiling at install, with the compile time of each kind.
 Writes results/bench/loop.json.
 """
 
@@ -174,6 +176,48 @@ def time_chains() -> list[dict]:
     return out
 
 
+def time_first_runs() -> dict:
+    """In fresh numba caches: the first ``fjm run configs/paper/cnn.yaml`` without and after
+    ``python -m fjm_cli.warm`` (what ``make install`` runs), and the compile time of every
+    kind (warm, one process, so the kinds compiled later reuse the shared pieces)."""
+    import tempfile
+
+    fjm = Path(sys.executable).with_name("fjm")
+
+    def first_run(cache: str) -> float:
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            subprocess.run(
+                [str(fjm), "run", str(CONFIG), "--out", out, "--force", "-q"],
+                env={**os.environ, "FJM_CACHE_DIR": cache},
+                check=True,
+                cwd=ROOT,
+            )
+            return time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as cold, tempfile.TemporaryDirectory() as warm_dir:
+        cold_s = first_run(cold)
+        t0 = time.perf_counter()
+        out = subprocess.run(
+            [sys.executable, "-c", "import json; from fjm_cli.warm import warm; "
+             "print(json.dumps(warm(1)))"],
+            env={**os.environ, "FJM_CACHE_DIR": warm_dir}, capture_output=True, text=True,
+            check=True,
+        )  # fmt: skip
+        install_s = time.perf_counter() - t0
+        kinds = json.loads(out.stdout.strip().splitlines()[-1])
+        warm_s = first_run(warm_dir)
+    for name, secs in kinds.items():
+        print(f"compile {name}: {secs:.1f} s")
+    print(
+        f"first fjm run configs/paper/cnn.yaml: {cold_s:.1f} s without warming, {warm_s:.2f} s "
+        f"after python -m fjm_cli.warm ({install_s:.0f} s at install; target <= 3 s: "
+        f"{warm_s <= 3.0})"
+    )
+    return {"first_run_cold_s": cold_s, "first_run_warm_s": warm_s, "warm_s": install_s,
+            "compile_s": kinds}  # fmt: skip
+
+
 def main() -> None:
     compiled, median, itae = time_compiled()
     print(
@@ -207,7 +251,9 @@ def main() -> None:
             f"vs {versus['itae_baseline']:.10f}"
         )
     chains = time_chains()
+    first = time_first_runs()
     report = {
+        "first_runs": first,
         "chain": chains,
         "versus_baseline": versus,
         "compiled_loop_s": compiled,
