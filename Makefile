@@ -43,9 +43,10 @@ lint: $(STAMP)  ## ruff check
 format: $(STAMP)  ## ruff format
 	$(BIN)/ruff format fjm_cli tests bench
 
-bench: $(STAMP)  ## speed: compiled loop against solve_ivp, and sweep throughput (ratios, one run)
+bench: $(STAMP)  ## speed: loop vs solve_ivp, chains, first runs and compile times, sweeps batched vs scalar, imports
 	$(BIN)/python bench/bench_loop.py
 	$(BIN)/python bench/bench_sweep.py
+	$(BIN)/python bench/bench_imports.py
 
 clean:  ## remove what fjm wrote under results/ (folders with its .fjm.json) and caches
 	$(PYTHON) -c "import pathlib, shutil; [shutil.rmtree(m.parent, ignore_errors=True) \
