@@ -20,6 +20,36 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "paper" / "cnn.yaml"
 
 
+def simd_mix() -> dict[str, int]:
+    """Packed (vector) against scalar double-precision arithmetic in the machine code of the
+    batched loop, compiled afresh (numba shows no assembly for cached code)."""
+    import re
+
+    from numba import njit
+
+    from fjm_cli import batch
+    from fjm_cli._jit import HAS_NOALIAS
+    from fjm_cli.batch_loop import batch_run, new_work
+    from fjm_cli.config import validate
+
+    opts = {"noalias": True} if HAS_NOALIAS else {}
+    fresh = njit(error_model="numpy", _nrt=False, **opts)(batch_run.py_func)
+    exps = [validate({"name": f"p{i}", "simulation": {"dt": 1e-3, "duration": 0.002,
+                      "steady_state_from": 0.0}}) for i in range(2)]  # fmt: skip
+    P, Z = batch._params(exps)
+    fresh(Z, 2, 1e-3, P, new_work(Z.shape[0], P.nb, 2))
+    asm = fresh.inspect_asm(fresh.signatures[0])
+    count = {}
+    for kind, pattern in (
+        ("packed", r"\bv?(mul|add|sub|div)pd\b"),
+        ("scalar", r"\bv?(mul|add|sub|div)sd\b"),
+    ):
+        count[kind] = len(re.findall(pattern, asm))
+    count["512-bit"] = len(re.findall(r"\bzmm\d", asm))
+    count["256-bit"] = len(re.findall(r"\bymm\d", asm))
+    return count
+
+
 def main() -> None:
     from fjm_cli.simulation import simulate
     from fjm_cli.sweep import run_sweep
@@ -56,6 +86,11 @@ def main() -> None:
         f"batched / scalar throughput: {wall / fast:.2f}x (target >= 3x: {wall / fast >= 3}); "
         f"the same rows to the last digit: {same}"
     )
+    mix = simd_mix()
+    print(
+        f"batched loop machine code: {mix['packed']} packed and {mix['scalar']} scalar double "
+        f"mul/add/sub/div; registers named {mix['256-bit']}x ymm, {mix['512-bit']}x zmm"
+    )
     (ROOT / "results" / "bench").mkdir(parents=True, exist_ok=True)
     from fjm_cli.atomic import write_manifest
 
@@ -71,6 +106,7 @@ def main() -> None:
                 "batched_points_per_s": n / fast,
                 "batched_over_scalar": wall / fast,
                 "same_rows": same,
+                "simd_mix": mix,
                 "single_run_s": single,
                 "efficiency": rate / ideal,
             },

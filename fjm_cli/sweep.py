@@ -476,10 +476,17 @@ class SweepFolder:
 
     def append(self, index: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
         """Append one row with a single write, then fsync: a row is whole or absent."""
+        self.append_many([(index, values, row)])
+
+    def append_many(self, rows: list[tuple[int, tuple[Any, ...], dict[str, Any]]]) -> None:
+        """Append the rows of a unit of work with one write and one fsync (a row cut by a
+        crash is dropped and recomputed on resume, like any row that fails the checks)."""
         buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(
-            [index, *(_cell(v) for v in values), *(_cell(row.get(c)) for c in STATUS_COLUMNS)]
-        )
+        w = csv.writer(buf, lineterminator="\n")
+        for index, values, row in rows:
+            w.writerow(
+                [index, *(_cell(v) for v in values), *(_cell(row.get(c)) for c in STATUS_COLUMNS)]
+            )
         fd = os.open(self.results, os.O_WRONLY | os.O_APPEND)
         try:
             os.write(fd, buf.getvalue().encode())
@@ -563,13 +570,17 @@ def run_sweep(
         if trace_dir:
             Path(trace_dir).mkdir(exist_ok=True)
 
-        def record(i: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
-            sf.append(i, values, row)
-            prog.done += 1
-            prog.diverged += row["status"] == "diverged"
-            prog.errors += row["status"] == "error"
+        def record_many(items: list[tuple[int, tuple[Any, ...], dict[str, Any]]]) -> None:
+            sf.append_many(items)
+            for _, _, row in items:
+                prog.done += 1
+                prog.diverged += row["status"] == "diverged"
+                prog.errors += row["status"] == "error"
             if on_progress:
                 on_progress(prog)
+
+        def record(i: int, values: tuple[Any, ...], row: dict[str, Any]) -> None:
+            record_many([(i, values, row)])
 
         if on_progress:
             on_progress(prog)
@@ -581,8 +592,7 @@ def run_sweep(
             units: Iterator = _batches(iter(todo), size)
 
             def record_unit(ii: list[int], vv: list[tuple], rows: list[dict[str, Any]]) -> None:
-                for i, v, row in zip(ii, vv, rows, strict=True):
-                    record(i, v, row)
+                record_many(list(zip(ii, vv, rows, strict=True)))
         else:  # a trace per point: one point per unit
             task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
             units, record_unit = todo, record
