@@ -59,10 +59,10 @@ def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
 
 
 def main() -> None:
-    from fjm_cli._jit import cache_dir
+    from fjm_cli import _jit  # (only its cache folder: warm defines no compiled function)
 
     jobs = min(2, os.cpu_count() or 1)
-    print(f"fjm: compiling every kind into {cache_dir()} ({jobs} at a time)", flush=True)
+    print(f"fjm: compiling every kind into {_jit.cache_dir()} ({jobs} at a time)", flush=True)
     t0 = time.perf_counter()
     for name, s in warm(jobs).items():
         print(f"  {name}: {s:.1f} s")
