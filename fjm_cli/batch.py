@@ -12,17 +12,18 @@ from fjm_cli.batch_loop import BatchParams, batch_run, new_work
 from fjm_cli.closed_loop import DIVERGED
 from fjm_cli.config import Experiment, NeuralController, PlantConfig, SineReference
 from fjm_cli.simulation import build, simulate
+from fjm_cli.uncertainty import param_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
 
 
 def batch_key(exp: Experiment) -> tuple | None:
     """What a batch must share, or None when the batched loop does not cover ``exp`` (a chain,
-    another controller, any ``uncertainty:``)."""
+    another controller, any ``uncertainty:`` but time-varying parameters, whose kinds it
+    shares)."""
     unc = exp.uncertainty
     nominal = (
-        all(getattr(unc.parameters, f) is None for f in type(unc.parameters).model_fields)
-        and unc.disturbances.link is None
+        unc.disturbances.link is None
         and unc.disturbances.motor is None
         and unc.noise is None
         and (
@@ -38,7 +39,8 @@ def batch_key(exp: Experiment) -> tuple | None:
     a = c.approximator
     size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
     s = exp.simulation
-    return (*size, s.dt, s.n_steps, terms)
+    varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
+    return (*size, s.dt, s.n_steps, terms, varying)
 
 
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
@@ -89,6 +91,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         int(c0.nb),
         np.ascontiguousarray(centers),
         col(lambda e, lp: lp.ctrl.width),
+        np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
+        np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),
+        np.ascontiguousarray(np.stack([lp.param_terms[:, 2:] for lp in loops], axis=-1)),
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0

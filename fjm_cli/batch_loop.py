@@ -3,7 +3,8 @@ points.
 
 A batch holds B experiments that share their structure (the single link, the ``neural``
 controller with the same network kind and basis size, the same dt and number of steps, the
-same number of reference terms, no ``uncertainty:``); every parameter may differ. The state
+same number of reference terms, the same kinds of time-varying parameters and no other
+``uncertainty:``); every parameter may differ. The state
 is Z[i, b] (state i of point b), with the points as the innermost, contiguous axis, and every
 operation of ``closed_loop.run_steps`` is written as a loop over b in the same order of
 floating-point operations as the scalar loop, so that each point's result equals its scalar
@@ -27,7 +28,8 @@ from fjm_cli import metrics as mt
 from fjm_cli._jit import jit_batch, jit_inline
 from fjm_cli.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.closed_loop import DIVERGED, OK
-from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B
+from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
+from fjm_cli.uncertainty import DRIFT, STEP
 
 
 class BatchParams(NamedTuple):
@@ -64,6 +66,9 @@ class BatchParams(NamedTuple):
     nb: int
     centers: np.ndarray  # (nb, 4, B) RBF centres; (0, 4, B) for Chebyshev
     width: np.ndarray  # (B,) RBF width
+    term_which: np.ndarray  # (n,) int64: the parameter of each uncertainty.param_terms row
+    term_kind: np.ndarray  # (n,) int64: DRIFT, STEP or RAMP
+    term_abc: np.ndarray  # (n, 3, B) its a, b, c per point
 
 
 class BatchWork(NamedTuple):
@@ -84,8 +89,8 @@ class BatchWork(NamedTuple):
     kept: np.ndarray  # (nz, B) the state each diverged point diverged with
 
 
-# rows of BatchWork.tmp
-E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN = range(10)
+# rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters)
+E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K = range(15)
 
 
 @jit_inline
@@ -122,10 +127,13 @@ def batch_references(t: float, P: BatchParams, R: np.ndarray, stages: bool) -> N
 
 
 @jit_inline
-def batch_rhs(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ: np.ndarray):
-    """dZ = f(Z) of every point (``closed_loop.closed_loop_rhs`` with ``controllers.
-    neural_control`` and ``plant.plant_rhs``, nominal, no actuator limit); W.tmp[TAU] and
-    W.tmp[E1] hold each point's torque and e1."""
+def batch_rhs(
+    t: float, t_step: float, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+):  # fmt: skip
+    """dZ = f(Z) at stage time t of the step that started at t_step, for every point
+    (``closed_loop.closed_loop_rhs`` with ``controllers.neural_control`` and
+    ``plant.plant_rhs``; the plant's parameters vary as ``uncertainty.plant_at``, no other
+    uncertainty); W.tmp[TAU] and W.tmp[E1] hold each point's torque and e1."""
     B = Z.shape[1]
     nb = P.nb
     o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
@@ -200,13 +208,39 @@ def batch_rhs(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ: n
             dZ[o3 + j, b] = P.gamma3[b] * (phi[j, b] * T[E4, b] - leak * Z[o3 + j, b])
     for b in range(B):  # the one scalar call per point
         T[SIN, b] = np.sin(Z[0, b])
-    for b in range(B):  # plant.plant_rhs, eq. (1)
-        spring = P.k[b] * (Z[0, b] - Z[2, b])
-        gravity_torque = P.m[b] * P.g[b] * P.l[b] * T[SIN, b]
+    n_terms = P.term_kind.shape[0]
+    if n_terms == 0:
+        for b in range(B):  # plant.plant_rhs, eq. (1)
+            spring = P.k[b] * (Z[0, b] - Z[2, b])
+            gravity_torque = P.m[b] * P.g[b] * P.l[b] * T[SIN, b]
+            dZ[0, b] = Z[1, b]
+            dZ[1, b] = (0.0 - gravity_torque - spring) / P.D[b]
+            dZ[2, b] = Z[3, b]
+            dZ[3, b] = (T[TAU, b] + 0.0 + spring) / P.J[b]
+        return
+    for r in range(R_D, R_K + 1):  # uncertainty.plant_at: p(t) = p0 (1 + sum of the terms)
+        for b in range(B):
+            T[r, b] = 1.0
+    for i in range(n_terms):
+        row, kind = R_D + P.term_which[i], P.term_kind[i]
+        for b in range(B):  # uncertainty._term
+            a, bb, c = P.term_abc[i, 0, b], P.term_abc[i, 1, b], P.term_abc[i, 2, b]
+            if kind == DRIFT:
+                d = a * np.sin(bb * t + c)
+            elif kind == STEP:
+                d = bb if t_step >= a else 0.0
+            else:
+                d = c * min(1.0, max(0.0, (t - a) / (bb - a)))
+            T[row, b] += d
+    for b in range(B):  # plant.plant_rhs with plant_at's parameters
+        D, J = P.D[b] * T[R_D, b], P.J[b] * T[R_J, b]
+        m, l, k = P.m[b] * T[R_M, b], P.l[b] * T[R_L, b], P.k[b] * T[R_K, b]
+        spring = k * (Z[0, b] - Z[2, b])
+        gravity_torque = m * P.g[b] * l * T[SIN, b]
         dZ[0, b] = Z[1, b]
-        dZ[1, b] = (0.0 - gravity_torque - spring) / P.D[b]
+        dZ[1, b] = (0.0 - gravity_torque - spring) / D
         dZ[2, b] = Z[3, b]
-        dZ[3, b] = (T[TAU, b] + 0.0 + spring) / P.J[b]
+        dZ[3, b] = (T[TAU, b] + 0.0 + spring) / J
 
 
 @jit_inline
@@ -251,7 +285,7 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
             break
         t = k * dt
         batch_references(t, P, W.R, True)
-        batch_rhs(Z, W.R[0], P, W, K0)
+        batch_rhs(t, t, Z, W.R[0], P, W, K0)
         batch_accumulate(t, k == 0, P, W)
         for i in range(nz):
             for b in range(B):
@@ -263,7 +297,7 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
                 for b in range(B):
                     zn[i, b] += h_b * prev[i, b]
                     zs[i, b] = Z[i, b] + h_a * prev[i, b]
-            batch_rhs(zs, W.R[1] if s < 3 else W.R[2], P, W, Ks)
+            batch_rhs(t + RK4_C[s] * dt, t, zs, W.R[1] if s < 3 else W.R[2], P, W, Ks)
         h_b = RK4_B[N_STAGES - 1] * dt
         bad = W.bad
         for b in range(B):
@@ -290,7 +324,7 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
     if n_active > 0:  # the last sample, at t_n
         t = n_steps * dt
         batch_references(t, P, W.R, False)
-        batch_rhs(Z, W.R[0], P, W, K0)
+        batch_rhs(t, t, Z, W.R[0], P, W, K0)
         batch_accumulate(t, False, P, W)
     return n_active
 

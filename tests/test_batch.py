@@ -14,7 +14,9 @@ from fjm_cli.config import validate
 from fjm_cli.simulation import simulate
 
 
-def varied(n: int, seed: int, rbf: bool = False, shared_ref: bool = True) -> list:
+def varied(
+    n: int, seed: int, rbf: bool = False, shared_ref: bool = True, drift: bool = False
+) -> list:
     """n experiments of one structure with every parameter drawn; some diverge (a link offset
     at t = 0 makes the paper's controller diverge within a second: 0.05 rad the CNN, 1 rad
     the RBF)."""
@@ -34,6 +36,18 @@ def varied(n: int, seed: int, rbf: bool = False, shared_ref: bool = True) -> lis
                 "kind": "rbf", "nodes": 5, "width": float(rng.uniform(1.0, 2.0)),
                 "centers": float(rng.uniform(-0.2, 0.2)),
             }  # fmt: skip
+        if drift:  # time-varying parameters, drawn per point, the same kinds in each
+            e["uncertainty"] = {
+                "parameters": {
+                    "stiffness": {
+                        "drift": {"amplitude": float(rng.uniform(0.0, 0.4)), "frequency": 0.7},
+                        "ramps": [
+                            {"start": 0.2, "stop": 0.9, "change": float(rng.uniform(-0.3, 0.3))}
+                        ],
+                    },
+                    "mass": {"steps": [{"time": float(rng.uniform(0.1, 1.0)), "change": 0.5}]},
+                }
+            }
         if not shared_ref:
             e["reference"] = {
                 "kind": "multisine",
@@ -47,10 +61,12 @@ def varied(n: int, seed: int, rbf: bool = False, shared_ref: bool = True) -> lis
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref"), [(False, True), (False, False), (True, True)], ids=["cnn", "refs", "rbf"]
+    ("rbf", "shared_ref", "drift"),
+    [(False, True, False), (False, False, False), (True, True, False), (False, True, True)],
+    ids=["cnn", "refs", "rbf", "varying-parameters"],
 )
-def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref):
-    exps = varied(12, 1, rbf, shared_ref)
+def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref, drift):
+    exps = varied(12, 1, rbf, shared_ref, drift)
     assert len({batch.batch_key(e) for e in exps}) == 1
     got = batch.run_batch(exps)
     want = [simulate(e, record=False).metrics for e in exps]
