@@ -42,6 +42,8 @@ from fjm_cli.controllers import (
     NeuralCtl,
     _dot,
     _norm_at,
+    model_neural_rates,
+    model_neural_steps,
     neural_joint,
     neural_record_joint,
 )
@@ -261,11 +263,9 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
     whose time derivatives are exact) and filters n1_i + (a0_i - A_i) into f1_hat, where
     a0 = M0(q)^-1 (K (theta - q) - C0 q' - G0) is the nominal chain's link acceleration: the
     coupling through M and C reaches the law through the filter, not differentiated. The
-    rest is the single-link model-neural law (``controllers.model_neural_law``), with
-    c0 sin x1 and its derivatives replaced by G_i/D0_i and its derivatives."""
+    rest is the single-link model-neural law's steps (``controllers.model_neural_steps``),
+    with G_i/D0_i and its derivatives in place of c0 sin x1 and its derivatives."""
     n, nb = c.n, c.nb
-    g = c.gains
-    k1, k2, k3, k4 = g.k1, g.k2, g.k3, g.k4
     L = c.law
     w = c.work
     # the nominal model's link accelerations at the measured state (no torque needed for them)
@@ -309,43 +309,15 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
         g0, g1, g2 = g0 / c.D0[i], g1 / c.D0[i], g2 / c.D0[i]
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         x1, x2, x3, x4 = xm[4 * i], xm[4 * i + 1], xm[4 * i + 2], xm[4 * i + 3]
-        r = joint_ref(R, i)
-        a_hat = L[i, L_AHAT]
-        e1 = x1 - r[0]
-        x2d = r[1] - k1 * e1
-        e2 = x2 - x2d
-        x2d_dot = r[2] - k1 * (x2 - r[1])
-        X3d = b0 * r[0] + g0 - f1 + x2d_dot - k2 * e2 - e1
-        e3 = b0 * x3 - X3d
-        dx2d_dot = r[3] - k1 * (a_hat - r[2])
-        de1 = x2 - r[1]
-        de2 = a_hat - x2d_dot
-        dX3d = b0 * r[1] + g1 - df1 + dx2d_dot - k2 * de2 - de1
-        X4d = dX3d - k3 * e3 - e2
-        e4 = b0 * x4 - X4d
-        da_hat = b0 * (x4 - x2) - g1 + df1
-        ddx2d_dot = r[4] - k1 * (da_hat - r[3])
-        dde2 = da_hat - dx2d_dot
-        dde1 = a_hat - r[2]
-        d_dX3d = b0 * r[2] + g2 - ddf1 + ddx2d_dot - k2 * dde2 - dde1
-        de3 = b0 * x4 - dX3d
-        dX4d = d_dX3d - k3 * de3 - de2
-        v = (dX4d - k4 * e4 - e3 - f2) / b0
+        v, e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d = model_neural_steps(
+            x1, x2, x3, x4, joint_ref(R, i), c.gains, b0, L[i, L_AHAT], g0, g1, g2, f1, df1,
+            ddf1, f2,
+        )  # fmt: skip
         J_used = J_hat if c.adapt_J else c.nominal.links[ch.MOTOR_INERTIA, i]
         L[i, L_TAU] = J_used * v - c.nominal.links[ch.STIFFNESS, i] * (x1 - x3)
         L[i, L_V], L[i, L_E2], L[i, L_E4], L[i, L_E3] = v, e2, e4, e3
         L[i, L_X2D], L[i, L_X3D], L[i, L_X4D] = x2d, X3d, X4d
         L[i, L_DX3D], L[i, L_DX4D], L[i, L_DDF1], L[i, L_DF2] = dX3d, dX4d, ddf1, df2
-
-
-@jit
-def _inertia_rate(c: ModelNeuralChainCtl, J_hat: float, e4: float, v: float) -> float:
-    if not c.adapt_J:
-        return 0.0
-    rate = -c.J_gain * e4 * v
-    if (J_hat <= c.J_min and rate < 0.0) or (J_hat >= c.J_max and rate > 0.0):
-        return 0.0
-    return rate
 
 
 @jit_inline
@@ -355,18 +327,10 @@ def model_neural_chain_control(c: ModelNeuralChainCtl, z, xm, R, dz, tau_cmd) ->
     L = c.law
     size = 2 * nb + 4
     for i in range(n):
-        o = 4 * n + i * size
-        phi = c.phi[i]
-        norm = 1.0 / (1.0 + L[i, L_PP])
-        e2, e4 = L[i, L_E2], L[i, L_E4]
-        for j in range(nb):  # dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
-            dz[o + j] = c.gamma1 * (phi[j] * e2 * norm - c.sigma * z[o + j])
-            dz[o + nb + j] = c.gamma2 * (phi[j] * e4 * norm - c.sigma * z[o + nb + j])
-        f = o + 2 * nb
-        dz[f] = z[f + 1]
-        dz[f + 1] = L[i, L_DDF1]
-        dz[f + 2] = L[i, L_DF2]
-        dz[f + 3] = _inertia_rate(c, z[f + 3], e4, L[i, L_V])
+        model_neural_rates(
+            c, z, dz, 4 * n + i * size, c.phi[i], L[i, L_PP], L[i, L_E2], L[i, L_E4],
+            L[i, L_V], L[i, L_DDF1], L[i, L_DF2],
+        )  # fmt: skip
         tau_cmd[i] = L[i, L_TAU]
 
 

@@ -333,6 +333,38 @@ def pd_record(c: PDCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) ->
 
 
 # --------------------------------------------------------------------------- model-neural
+@jit_inline
+def model_neural_steps(
+    x1, x2, x3, x4, r, g: Gains, b0, a_hat, g0, g1, g2, f1, df1, ddf1, f2
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The four steps of the model-neural law (README) for one joint whose known link
+    acceleration is b0 (x3 - x1) - g0, with g1, g2 the first two time derivatives of g0
+    (along a_hat), f1, df1, ddf1 the link residual's filter and f2 the motor residual's.
+    Returns (v, e2, e3, e4, x2d, X3d, X4d, dX3d_known, dX4d_known)."""
+    k1, k2, k3, k4 = g.k1, g.k2, g.k3, g.k4
+    e1 = x1 - r[0]
+    x2d = r[1] - k1 * e1
+    e2 = x2 - x2d
+    x2d_dot = r[2] - k1 * (x2 - r[1])
+    X3d = b0 * r[0] + g0 - f1 + x2d_dot - k2 * e2 - e1
+    e3 = b0 * x3 - X3d
+    dx2d_dot = r[3] - k1 * (a_hat - r[2])
+    de1 = x2 - r[1]
+    de2 = a_hat - x2d_dot
+    dX3d = b0 * r[1] + g1 - df1 + dx2d_dot - k2 * de2 - de1
+    X4d = dX3d - k3 * e3 - e2
+    e4 = b0 * x4 - X4d
+    da_hat = b0 * (x4 - x2) - g1 + df1
+    ddx2d_dot = r[4] - k1 * (da_hat - r[3])
+    dde2 = da_hat - dx2d_dot
+    dde1 = a_hat - r[2]
+    d_dX3d = b0 * r[2] + g2 - ddf1 + ddx2d_dot - k2 * dde2 - dde1
+    de3 = b0 * x4 - dX3d
+    dX4d = d_dX3d - k3 * de3 - de2
+    v = (dX4d - k4 * e4 - e3 - f2) / b0  # the motor acceleration asked for [rad/s^2]
+    return v, e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d
+
+
 @jit
 def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
     """The nominal-model backstepping (README, "model-neural"). With A(x) = b0 (x3 - x1)
@@ -349,7 +381,6 @@ def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
     Returns (tau, v, n1, n2, pp, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat, f1f'',
     df2f); c.phi holds phi(u)."""
     g = c.gains
-    k1, k2, k3, k4 = g.k1, g.k2, g.k3, g.k4
     b0, c0 = c.b0, c.c0
     nb = c.nb
     o = 4 + 2 * nb
@@ -367,27 +398,13 @@ def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
     df2 = (n2 - f2) / tf
     x1, x2, x3, x4 = xm[0], xm[1], xm[2], xm[3]
     s1, c1 = np.sin(x1), np.cos(x1)
-    e1 = x1 - r[0]
-    x2d = r[1] - k1 * e1
-    e2 = x2 - x2d
-    x2d_dot = r[2] - k1 * (x2 - r[1])
-    a_hat = b0 * (x3 - x1) - c0 * s1 + f1
-    X3d = b0 * r[0] + c0 * s1 - f1 + x2d_dot - k2 * e2 - e1
-    e3 = b0 * x3 - X3d
-    dx2d_dot = r[3] - k1 * (a_hat - r[2])
-    de1 = x2 - r[1]
-    de2 = a_hat - x2d_dot
-    dX3d = b0 * r[1] + c0 * c1 * x2 - df1 + dx2d_dot - k2 * de2 - de1
-    X4d = dX3d - k3 * e3 - e2
-    e4 = b0 * x4 - X4d
-    da_hat = b0 * (x4 - x2) - c0 * c1 * x2 + df1
-    ddx2d_dot = r[4] - k1 * (da_hat - r[3])
-    dde2 = da_hat - dx2d_dot
-    dde1 = a_hat - r[2]
-    d_dX3d = b0 * r[2] + c0 * (c1 * a_hat - s1 * x2 * x2) - ddf1 + ddx2d_dot - k2 * dde2 - dde1
-    de3 = b0 * x4 - dX3d
-    dX4d = d_dX3d - k3 * de3 - de2
-    v = (dX4d - k4 * e4 - e3 - f2) / b0  # the motor acceleration asked for [rad/s^2]
+    g0 = c0 * s1  # the known gravity part of the link acceleration, and its derivatives
+    a_hat = b0 * (x3 - x1) - g0 + f1
+    g1 = c0 * c1 * x2
+    g2 = c0 * (c1 * a_hat - s1 * x2 * x2)
+    v, e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d = model_neural_steps(
+        x1, x2, x3, x4, r, g, b0, a_hat, g0, g1, g2, f1, df1, ddf1, f2
+    )
     J_used = J_hat if c.adapt_J else c.J0
     tau = J_used * v - c.k0 * (x1 - x3)
     return (tau, v, n1, n2, pp, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat, ddf1, df2)
@@ -406,20 +423,26 @@ def inertia_rate(c: ModelNeuralCtl, J_hat: float, e4: float, v: float) -> float:
 
 @jit_inline
 def model_neural_control(c: ModelNeuralCtl, z, xm, r, dz) -> float:
-    nb = c.nb
-    o = 4 + 2 * nb
     out = model_neural_law(c, z, xm, r)
     tau, v, pp, e2, e4, ddf1, df2 = out[0], out[1], out[4], out[5], out[6], out[14], out[15]
-    phi = c.phi
+    model_neural_rates(c, z, dz, 4, c.phi, pp, e2, e4, v, ddf1, df2)
+    return tau
+
+
+@jit_inline
+def model_neural_rates(c, z, dz, o: int, phi, pp, e2, e4, v, ddf1, df2) -> None:
+    """The rates of one joint's model-neural states, from z[o]: W1, W2 (nb each), the filters
+    (f1, df1), f2, and J_hat. ``c`` is a model-neural controller of either plant."""
+    nb = c.nb
     norm = 1.0 / (1.0 + pp)
     for j in range(nb):  # dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
-        dz[4 + j] = c.gamma1 * (phi[j] * e2 * norm - c.sigma * z[4 + j])
-        dz[4 + nb + j] = c.gamma2 * (phi[j] * e4 * norm - c.sigma * z[4 + nb + j])
-    dz[o] = z[o + 1]
-    dz[o + 1] = ddf1
-    dz[o + 2] = df2
-    dz[o + 3] = inertia_rate(c, z[o + 3], e4, v)
-    return tau
+        dz[o + j] = c.gamma1 * (phi[j] * e2 * norm - c.sigma * z[o + j])
+        dz[o + nb + j] = c.gamma2 * (phi[j] * e4 * norm - c.sigma * z[o + nb + j])
+    f = o + 2 * nb
+    dz[f] = z[f + 1]
+    dz[f + 1] = ddf1
+    dz[f + 2] = df2
+    dz[f + 3] = inertia_rate(c, z[f + 3], e4, v)
 
 
 @jit
