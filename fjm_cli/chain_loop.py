@@ -25,7 +25,7 @@ from fjm_cli import metrics as mt
 from fjm_cli._jit import jit, jit_inline, jit_loop
 from fjm_cli.closed_loop import DIVERGED, OK, Stepping
 from fjm_cli.controller import actuator
-from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
+from fjm_cli.integrator import N_STAGES, RK4_C, finish_step, stage_argument
 from fjm_cli.reference import SINE, half_step_rotations, reference_derivatives, reference_stages
 from fjm_cli.uncertainty import _term
 
@@ -229,19 +229,11 @@ def chain_run_steps(
         for i in range(nz):
             zn[i] = z[i]
         for s in range(1, N_STAGES):
-            h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
-            for i in range(nz):
-                zn[i] += h_b * prev[i]
-                zs[i] = z[i] + h_a * prev[i]
+            stage_argument(s, dt, z, prev, zn, zs)
             Rs = w.R[1] if s < 3 else w.R[2]
             chain_loop_rhs(t + RK4_C[s] * dt, t, k, zs, Rs, m, c, u, hold, w, Ks)
             prev = Ks
-        h_b = RK4_B[N_STAGES - 1] * dt
-        diverged = False
-        for i in range(nz):
-            z[i] = zn[i] + h_b * Ks[i]
-            diverged |= not (abs(z[i]) <= bound)  # also catches NaN
-        if diverged:
+        if finish_step(dt, z, zn, Ks, bound):
             return DIVERGED, k + 1
     return OK, k_stop
 

@@ -24,7 +24,7 @@ from fjm_cli import controllers as ctl
 from fjm_cli import metrics as mt
 from fjm_cli._jit import jit, jit_inline, jit_loop
 from fjm_cli.controller import actuator
-from fjm_cli.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
+from fjm_cli.integrator import N_STAGES, RK4_C, finish_step, stage_argument
 from fjm_cli.plant import PlantParams, plant_rhs
 from fjm_cli.reference import (
     Reference,
@@ -253,10 +253,10 @@ def run_steps(
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
     """
-    # The RK4 stages are written out here with the tableau of fjm_cli.integrator (whose
-    # stage_state/combine are the generic loops). Classical RK4 has only A[s, s-1] non-zero
-    # (checked on import there), so each stage argument needs the previous stage alone; the
-    # weighted sum of the stages is accumulated in zn as they come.
+    # The RK4 stages use the tableau of fjm_cli.integrator (whose stage_state/combine are the
+    # generic loops). Classical RK4 has only A[s, s-1] non-zero (checked on import there), so
+    # each stage argument needs the previous stage alone (stage_argument); the weighted sum
+    # of the stages is accumulated in zn as they come, and finish_step completes it.
     nz = z.shape[0]
     dt, record_every, row0, bound = st.dt, st.record_every, st.row0, st.bound
     xm, zs = w.xm, w.zs
@@ -278,19 +278,11 @@ def run_steps(
         for i in range(nz):
             zn[i] = z[i]
         for s in range(1, N_STAGES):
-            h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
-            for i in range(nz):
-                zn[i] += h_b * prev[i]
-                zs[i] = z[i] + h_a * prev[i]
+            stage_argument(s, dt, z, prev, zn, zs)
             r = r_half if s < 3 else r1
             closed_loop_rhs(t + RK4_C[s] * dt, t, k, zs, r, m, c, u, tau_hold, xm, Ks)
             prev = Ks
-        h_b = RK4_B[N_STAGES - 1] * dt
-        diverged = False
-        for i in range(nz):
-            z[i] = zn[i] + h_b * Ks[i]
-            diverged |= not (abs(z[i]) <= bound)  # also catches NaN
-        if diverged:
+        if finish_step(dt, z, zn, Ks, bound):
             return DIVERGED, k + 1
     return OK, k_stop
 

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from fjm_cli._jit import jit
+from fjm_cli._jit import jit, jit_inline
 
 RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
 RK4_A = np.array(
@@ -73,6 +73,29 @@ def combine(y: np.ndarray, h: float, K: np.ndarray, out: np.ndarray) -> None:
         for s in range(N_STAGES):
             acc += RK4_B[s] * K[s, i]
         out[i] = y[i] + h * acc
+
+
+@jit_inline
+def stage_argument(s: int, dt: float, z, prev, zn, zs) -> None:
+    """For the compiled loops, stage s >= 1 with A subdiagonal (checked above): add the
+    previous stage's rate ``prev`` with its weight b[s-1] to the running sum ``zn`` (which
+    starts as z) and form the argument of stage s, zs = z + dt A[s, s-1] prev."""
+    h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
+    for i in range(z.shape[0]):
+        zn[i] += h_b * prev[i]
+        zs[i] = z[i] + h_a * prev[i]
+
+
+@jit_inline
+def finish_step(dt: float, z, zn, K, bound: float) -> bool:
+    """z = zn + dt b[3] K (K: the last stage's rate); whether a component of the new z is
+    non-finite or beyond ``bound`` (divergence)."""
+    h_b = RK4_B[N_STAGES - 1] * dt
+    diverged = False
+    for i in range(z.shape[0]):
+        z[i] = zn[i] + h_b * K[i]
+        diverged |= not (abs(z[i]) <= bound)  # also catches NaN
+    return diverged
 
 
 def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray, h: float):
