@@ -79,7 +79,7 @@ SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
 
 scenarios: $(STAMP)  ## CNN, RBF and Liu's RBF under each scenario of configs/scenarios/
 	$(FJM) scenarios --out results/scenarios configs/paper/cnn.yaml configs/paper/rbf.yaml \
-		configs/paper/rbf-liu.yaml $(foreach s,$(SCENARIOS),--scenario $(s))
+		configs/paper/rbf-liu.yaml $(foreach s,$(SCENARIOS),--scenario $(s)) --force
 
 robustness: $(STAMP)  ## robustness curves: stiffness drift amplitude 0-0.6, both networks
 	$(FJM) sweep configs/paper/cnn.yaml --overlay configs/scenarios/stiffness-drift.yaml \

@@ -38,15 +38,17 @@ MAX_NODES = 100_000  # YAML nodes after expanding aliases (a 1 KB alias bomb exp
 MAX_DEPTH = 64  # nesting of mappings and sequences
 
 _INT, _FLOAT = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_TIMESTAMP = "tag:yaml.org,2002:timestamp"
 _SEXAGESIMAL = "tag:fjm,2026:sexagesimal"
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 numbers (1e-4 is a float; 1:30 is refused, not 90) that refuses
-    duplicate keys instead of keeping the last one."""
+    """SafeLoader with YAML 1.2 numbers (1e-4 is a float; 1:30 is refused, not 90) and no
+    implicit dates (2026-12-16 is text) that refuses duplicate keys instead of keeping the
+    last one."""
 
     yaml_implicit_resolvers: typing.ClassVar = {
-        first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT, _FLOAT)]
+        first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT, _FLOAT, _TIMESTAMP)]
         for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
     }
 
@@ -104,7 +106,8 @@ _Loader.add_constructor(_SEXAGESIMAL, _refuse_sexagesimal)
 
 
 class YAMLTooLarge(yaml.YAMLError):
-    """Input that would expand beyond MAX_NODES or nest deeper than MAX_DEPTH."""
+    """Input that would expand beyond MAX_NODES or nest deeper than MAX_DEPTH, or that PyYAML
+    cannot construct."""
 
     def __init__(self, problem: str, mark: Any = None) -> None:
         super().__init__(problem)
@@ -150,11 +153,30 @@ def _check_size(text: str) -> None:
 def load_yaml(text: str) -> Any:
     """Parse YAML safely: size-checked first, then a SafeLoader subclass (no arbitrary objects)."""
     _check_size(text)
-    return yaml.load(text, Loader=_Loader)
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError:
+        raise
+    except (ValueError, TypeError, AttributeError, OverflowError, IndexError) as err:
+        # PyYAML's own constructors fail this way on tagged junk (!!timestamp foo, !!float x)
+        raise YAMLTooLarge(f"a value cannot be read ({type(err).__name__})") from None
+
+
+class _Dumper(yaml.SafeDumper):
+    """SafeDumper that knows _Loader's numbers: a string that _Loader would read as a number
+    (``1e5``, ``0o17``) is quoted, so every file fjm writes reads back to the same data."""
+
+    yaml_implicit_resolvers: typing.ClassVar = {
+        k: [
+            *_Loader.yaml_implicit_resolvers.get(k, []),
+            *yaml.SafeDumper.yaml_implicit_resolvers.get(k, []),
+        ]
+        for k in {*_Loader.yaml_implicit_resolvers, *yaml.SafeDumper.yaml_implicit_resolvers}
+    }  # what either reads as other than text is quoted (1e5, 0o17 and YAML 1.1's 2026-12-16)
 
 
 def dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=None)
 
 
 # -------------------------------------------------------------------------------------- models
@@ -428,7 +450,9 @@ class SimulationConfig(_Model):
     dt: Positive = Field(1.0e-4, description="fixed RK4 step [s]")
     duration: Positive = Field(30.0, description="horizon [s]")
     steady_state_from: NonNegative = Field(15.0, description="start of max_ss_error window [s]")
-    record_every: Annotated[int, Field(ge=1)] = Field(10, description="keep every N-th step")
+    record_every: Annotated[int, Field(ge=1, le=2_000_000_000)] = Field(
+        10, description="keep every N-th step"
+    )
     divergence_bound: Positive = Field(
         1.0e6, description="a closed-loop state beyond this magnitude counts as diverged"
     )
@@ -443,6 +467,8 @@ class SimulationConfig(_Model):
                 f"duration ({self.duration})"
             )
         n = self.duration / self.dt
+        if not n <= 2e9:  # also inf: 1e308 / 1e-4
+            raise ValueError("too many steps (duration / dt > 2e9)")
         if abs(n - round(n)) > 1e-6 * max(1.0, n):
             raise ValueError(f"duration ({self.duration}) must be a whole number of dt steps")
         if round(n) > 2_000_000_000:
@@ -529,7 +555,9 @@ class RandomTorque(_Model):
 
     std: NonNegative = Field(description="[N m]")
     bandwidth: Positive = Field(10.0, description="low-pass corner [rad/s]")
-    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the random sequence")
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = Field(
+        0, description="seed of the random sequence"
+    )
 
 
 class Disturbance(_Model):
@@ -551,7 +579,7 @@ class Noise(_Model):
     std: Annotated[list[NonNegative], Field(min_length=4, max_length=4 * MAX_LINKS)] = Field(
         description="per state [rad, rad/s, rad, rad/s]; a chain takes 4 (every joint) or 4n"
     )
-    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the noise")
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = Field(0, description="seed of the noise")
 
 
 PerJoint = Positive | Annotated[list[Positive], Field(min_length=1, max_length=MAX_LINKS)]
@@ -768,25 +796,25 @@ def _short_repr(value: Any, limit: int = 60) -> str:
 
 
 def format_validation_error(err: ValidationError, source: str) -> str:
-    lines = [f"{source}: invalid experiment"]
-    seen = set()
+    """The first line names the file, the first bad field and the reason on its own; further
+    problems follow, one per line."""
+    problems: list[str] = []
     for e in err.errors()[:20]:
         where = _loc(tuple(e["loc"]))
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown field"
-        key = (where, msg)
-        if key in seen:
-            continue
-        seen.add(key)
         got = e.get("input")
         shown = (
             ""
             if e["type"] in {"missing", "extra_forbidden"} or isinstance(got, dict | list)
             else f" (got {_short_repr(got)})"
         )
-        lines.append(f"  {msg}{shown}" if where == "(top level)" else f"  {where}: {msg}{shown}")
-    return "\n".join(lines)
+        line = f"{msg}{shown}" if where == "(top level)" else f"{where}: {msg}{shown}"
+        if line not in problems:
+            problems.append(line)
+    first = f"{source}: {problems[0]}" if problems else f"{source}: invalid experiment"
+    return "\n".join([first, *(f"  also {p}" for p in problems[1:])])
 
 
 def validate(data: Any, source: str = "<experiment>") -> Experiment:
@@ -809,10 +837,16 @@ def read_text_file(path: str | Path, what: str = "experiment") -> str:
     if not p.exists():
         hint = f"; shipped ones: {', '.join(shipped()[:6])}, ..." if shipped() else ""
         raise ExperimentError(f"{p}: no such {what} file{hint}")
-    size = p.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise ExperimentError(f"{p}: {size} bytes; {what} files are at most {MAX_FILE_BYTES} bytes")
-    raw = p.read_bytes()
+    import stat
+
+    if not stat.S_ISREG(p.stat().st_mode):  # a FIFO would hang, /dev/zero never ends
+        raise ExperimentError(f"{p}: not a regular file; expected a YAML {what} file")
+    with open(p, "rb") as fh:  # the size a file reports is not trusted: read at most limit + 1
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ExperimentError(
+            f"{p}: more than {MAX_FILE_BYTES} bytes; {what} files are at most that"
+        )
     try:
         if b"\0" in raw:
             raise UnicodeDecodeError("utf-8", raw, raw.index(b"\0"), raw.index(b"\0") + 1, "NUL")
@@ -900,8 +934,9 @@ def _drop_switched_kinds(merged: dict[str, Any], layer: dict[str, Any]) -> dict[
         for k in keys:
             node_l = node_l.get(k) if isinstance(node_l, dict) else None
             node_m = node_m.get(k) if isinstance(node_m, dict) else None
-        if isinstance(node_l, dict) and isinstance(node_m, dict) and "kind" in node_l:
-            model = variants.get(node_l["kind"])
+        kind = node_l.get("kind") if isinstance(node_l, dict) else None
+        if isinstance(node_m, dict) and isinstance(kind, str):
+            model = variants.get(kind)
             if model is not None:
                 for k in [k for k in node_m if k not in model.model_fields]:
                     del node_m[k]
@@ -1005,13 +1040,18 @@ def _resolve(ann: Any, node: Any) -> Schema:
     return next((m for m in models if _kind_of(m) == kind), models[0])
 
 
+def _is_index(key: str) -> bool:
+    """A list index as typed: ASCII digits only (``'²'.isdigit()`` is True)."""
+    return key.isascii() and key.isdigit()
+
+
 def _schema_at(path: list[str], data: Any) -> tuple[Schema, Any]:
     """The schema at ``path`` and the data there (None where absent)."""
     schema: Schema = Experiment
     node: Any = data
     for key in path:
         if isinstance(schema, tuple):
-            if not (isinstance(node, list) and key.isdigit() and int(key) < len(node)):
+            if not (isinstance(node, list) and _is_index(key) and int(key) < len(node)):
                 return None, None
             node = node[int(key)]
             schema = _resolve(schema[1], node)
@@ -1022,6 +1062,25 @@ def _schema_at(path: list[str], data: Any) -> tuple[Schema, Any]:
         node = node.get(key) if isinstance(node, dict) else None
         schema = _resolve(field.annotation, node)
     return schema, node
+
+
+def is_int_field(path: list[str] | tuple[str, ...], data: dict[str, Any]) -> bool:
+    """Whether the leaf at ``path`` is a whole number (order, nodes, record_every, seeds)."""
+    parent, _ = _schema_at(list(path[:-1]), data)
+    if isinstance(parent, tuple):
+        ann = parent[1]
+    elif isinstance(parent, type) and path and path[-1] in parent.model_fields:
+        ann = parent.model_fields[path[-1]].annotation
+    else:
+        return False
+    while typing.get_origin(ann) is typing.Annotated:
+        ann = typing.get_args(ann)[0]
+    if typing.get_origin(ann) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        ann = args[0] if len(args) == 1 else None
+        while typing.get_origin(ann) is typing.Annotated:
+            ann = typing.get_args(ann)[0]
+    return ann is int
 
 
 def _model_at(path: list[str], data: dict[str, Any]) -> type[BaseModel] | None:
@@ -1073,8 +1132,8 @@ def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, tex
         if isinstance(schema, tuple):  # a list: the key must index an item
             where, prefix = ".".join(keys[: i + 1]), ".".join(keys[:i])
             items = len(node) if isinstance(node, list) else 0
-            if not key.isdigit() or int(key) >= items:
-                what = "is not a list index" if not key.isdigit() else "is out of range"
+            if not _is_index(key) or int(key) >= items:
+                what = "is not a list index" if not _is_index(key) else "is out of range"
                 has = f"it has items 0..{items - 1}" if items else "it has no items here"
                 raise ExperimentError(
                     f"{source}: --set {text!r}: {where}: {key!r} {what} ({prefix} is a list; "
@@ -1092,6 +1151,8 @@ def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, tex
     node: Any = data
     for key in keys[:-1]:
         if isinstance(node, list):
+            if not isinstance(node[int(key)], dict | list):
+                node[int(key)] = {}  # an item that is not a section yet becomes one
             node = node[int(key)]
             continue
         nxt = node.get(key)
@@ -1104,7 +1165,7 @@ def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, tex
         return
     node[keys[-1]] = value
     dotted_parent = ".".join(keys[:-1])
-    if keys[-1] == "kind" and dotted_parent in _UNIONS:
+    if keys[-1] == "kind" and dotted_parent in _UNIONS and isinstance(value, str):
         # Switching the kind keeps only the fields the new kind has (rbf has no `order`).
         model = _UNIONS[dotted_parent].get(value)
         if model is not None:

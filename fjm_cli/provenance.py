@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import functools
+import json
 import subprocess
 from pathlib import Path
 
@@ -72,4 +73,11 @@ def provenance() -> dict[str, str]:
 
 def yaml_header(prov: dict[str, str]) -> str:
     """The provenance as YAML comments (config.yaml stays a valid experiment file)."""
-    return "".join(f"# {k}: {v}\n" for k, v in prov.items() if v)
+    return "".join(f"# {k}: {_one_line(v)}\n" for k, v in prov.items() if v)
+
+
+def _one_line(text: str) -> str:
+    """A value on one comment line: line breaks and other control characters escaped."""
+    if text.isprintable():
+        return text
+    return json.dumps(text)[1:-1]

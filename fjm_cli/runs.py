@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fjm_cli.atomic import staged_dir, write_text
+from fjm_cli.atomic import json_text, staged_dir, write_text
 from fjm_cli.config import Experiment, dump_yaml
 from fjm_cli.metrics import METRIC_KEYS
 from fjm_cli.result import SimResult
@@ -36,24 +36,27 @@ def write_run_files(folder: Path, result: SimResult, trace: bool = True) -> None
     if trace:
         write_trace(folder / TRACE, result)
     prov = provenance()
-    write_text(
-        folder / METRICS, json.dumps({**result.metrics, "provenance": prov}, indent=2) + "\n"
-    )
+    write_text(folder / METRICS, json_text({**result.metrics, "provenance": prov}))
     write_text(folder / CONFIG, yaml_header(prov) + dump_yaml(result.experiment))
 
 
 def cached_run(exp: Experiment, out: Path) -> dict[str, Any] | None:
-    """The metrics of ``out`` if it is fjm's complete run folder of exactly ``exp``."""
-    from fjm_cli.atomic import is_fjm_folder
+    """The metrics of ``out`` if it is fjm's complete, intact run folder of exactly ``exp``:
+    every file the manifest lists has the size and checksum fjm wrote (a truncated trace is
+    no hit), and config.yaml reads back to ``exp``."""
+    import yaml
+
+    from fjm_cli.atomic import intact
     from fjm_cli.config import load_yaml
 
-    files = [out / f for f in (TRACE, METRICS, CONFIG)]
-    if not (out.is_dir() and is_fjm_folder(out) and all(f.is_file() for f in files)):
+    if not (out.is_dir() and intact(out, (TRACE, METRICS, CONFIG))):
         return None
     try:
         same = load_yaml((out / CONFIG).read_text()) == exp.to_dict()
         metrics = json.loads((out / METRICS).read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, yaml.YAMLError, RecursionError):
+        return None
+    if not isinstance(metrics, dict):
         return None
     return metrics if same and metrics.get("status") in {"ok", "diverged"} else None
 

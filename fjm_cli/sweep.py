@@ -17,6 +17,7 @@ import os
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from functools import partial
 from multiprocessing import get_context
@@ -24,11 +25,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from fjm_cli.atomic import write_text
 from fjm_cli.config import (
     ExperimentError,
     dump_yaml,
+    is_int_field,
     load_yaml,
     set_path,
     valid_keys,
@@ -128,7 +131,13 @@ def parse_param(spec: str, base: dict[str, Any]) -> Param:
     for item in rhs.split(","):
         if not item.strip():
             raise SweepError(f"--param {spec!r}: empty value in the list")
-        values.append(load_yaml(item.strip()))
+        try:
+            values.append(load_yaml(item.strip()))
+        except (yaml.YAMLError, RecursionError):
+            raise SweepError(
+                f"--param {spec!r}: {item.strip()[:40]!r} is not a valid YAML value (values are "
+                "separated by commas, so a list cannot be one value; use --set for it)"
+            ) from None
     if len(set(map(repr, values))) != len(values):
         raise SweepError(f"--param {spec!r}: repeated values")
     return Param(label, paths, values=tuple(values))
@@ -169,6 +178,8 @@ def parse_spec(
     labels = [p.label for p in params]
     if len(set(labels)) != len(labels):
         raise SweepError(f"--param paths repeat: {labels}")
+    _check_overlaps(params)
+    params = tuple(_whole_numbers(p, base) for p in params)
     if random is None and any(p.is_range for p in params):
         bad = next(p.label for p in params if p.is_range)
         raise SweepError(f"--param {bad}: a LO..HI range needs --random N")
@@ -181,6 +192,56 @@ def parse_spec(
             "or use --random N"
         )
     return Spec(params, random, seed)
+
+
+def _check_overlaps(params: tuple[Param, ...]) -> None:
+    """Refuse two --param that set the same field (or a section and a field in it): the rows
+    would name values the run never used."""
+    owner: dict[tuple[str, ...], str] = {}
+    for p in params:
+        mine: set[tuple[str, ...]] = set()
+        for keys in p.paths:
+            for other, label in owner.items():
+                short, long_ = sorted((keys, other), key=len)
+                if long_[: len(short)] == short:
+                    raise SweepError(
+                        f"--param {p.label!r} and --param {label!r} both set "
+                        f"{'.'.join(short)}; each field may be swept by one --param only"
+                    )
+            if keys in mine:
+                raise SweepError(f"--param {p.label!r}: sets {'.'.join(keys)} twice")
+            mine.add(keys)
+        owner.update(dict.fromkeys(mine, p.label))
+
+
+def _whole_numbers(p: Param, base: dict[str, Any]) -> Param:
+    """A parameter of whole-number fields (order, nodes, seeds) takes whole numbers only:
+    ranges give ints, and a fraction is refused before any point runs."""
+    ints = [is_int_field(keys, base) for keys in p.paths]
+    if not any(ints):
+        return p
+    where = ".".join(p.paths[ints.index(True)])
+    if p.is_range:
+        assert p.low is not None and p.high is not None
+        if p.low != int(p.low) or p.high != int(p.high):
+            raise SweepError(
+                f"--param {p.label!r}: {where} is a whole number; give a range of whole numbers"
+            )
+        return Param(p.label, p.paths, low=int(p.low), high=int(p.high))
+    values = []
+    for v in p.values:
+        whole = isinstance(v, int) and not isinstance(v, bool)
+        whole = whole or (isinstance(v, float) and math.isfinite(v) and v == int(v))
+        if not whole:
+            raise SweepError(f"--param {p.label!r}: {where} is a whole number; got {v!r}")
+        values.append(int(v))
+    if len(set(values)) != len(values):
+        raise SweepError(f"--param {p.label!r}: {where} is a whole number; values repeat")
+    return Param(p.label, p.paths, values=tuple(values))
+
+
+def is_int_param(p: Param, base: dict[str, Any]) -> bool:
+    return any(is_int_field(keys, base) for keys in p.paths)
 
 
 class Points:
@@ -219,7 +280,9 @@ class Points:
             for _ in range(self.spec.random or 0):
                 point = []
                 for p in self.spec.params:
-                    if p.is_range:
+                    if p.is_range and isinstance(p.low, int):
+                        point.append(int(rng.integers(p.low, int(p.high) + 1)))
+                    elif p.is_range:
                         point.append(float(rng.uniform(p.low, p.high)))
                     else:
                         point.append(p.values[int(rng.integers(len(p.values)))])
@@ -609,28 +672,83 @@ def run_sweep(
         sf.unlock()
 
 
+class RestartingPool:
+    """A process pool that starts afresh when a worker dies (killed, out of memory): the
+    futures in flight then fail with BrokenProcessPool, and the next submit gets a new pool."""
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = jobs
+        self.pool: ProcessPoolExecutor | None = None
+        self.restarts = 0
+
+    def _fresh(self) -> ProcessPoolExecutor:
+        if self.pool is not None:
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            self.restarts += 1
+        self.pool = ProcessPoolExecutor(
+            max_workers=self.jobs,
+            mp_context=get_context("spawn"),
+            initializer=_warm_up,
+            initargs=(os.getpid(),),
+        )
+        return self.pool
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        pool = self.pool or self._fresh()
+        try:
+            return pool.submit(fn, *args)
+        except BrokenProcessPool:
+            return self._fresh().submit(fn, *args)
+
+    def shutdown(self, wait: bool = True) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=wait, cancel_futures=not wait)
+            self.pool = None
+
+    def __enter__(self) -> RestartingPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown(wait=exc[0] is None)
+
+
+LOST = "the worker process died while computing this point (killed?), twice"
+
+
+def lost_rows(index: Any, reason: str = LOST) -> Any:
+    """The error row(s) of a unit of work whose worker died: one row, or one per index."""
+    row = {**dict.fromkeys(STATUS_COLUMNS), "status": "error", "error": reason}
+    return [dict(row) for _ in index] if isinstance(index, list) else row
+
+
 def _run_pool(todo, task, jobs, record) -> None:
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=_warm_up, initargs=(os.getpid(),)
-    ) as pool:
-        pending: dict[Future, tuple[int, tuple]] = {}
-        queue: Iterator[tuple[int, tuple]] = iter(todo)
+    """Run the units on a pool of ``jobs`` processes. A unit whose worker died is run again
+    once on a fresh pool; if it dies again, its points are recorded as errors."""
+    with RestartingPool(jobs) as pool:
+        pending: dict[Future, tuple[Any, tuple, int]] = {}
+        queue: Iterator[tuple[Any, tuple]] = iter(todo)
         try:
             # keep a bounded window in flight so an interrupt loses little work
             for i, v in itertools.islice(queue, 2 * jobs):
-                pending[pool.submit(task, i, v)] = (i, v)
+                pending[pool.submit(task, i, v)] = (i, v, 0)
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    i, v = pending.pop(fut)
-                    record(i, v, fut.result())
+                    i, v, tries = pending.pop(fut)
+                    try:
+                        rows = fut.result()
+                    except BrokenProcessPool:
+                        if tries == 0:
+                            pending[pool.submit(task, i, v)] = (i, v, 1)
+                            continue
+                        rows = lost_rows(i)
+                    record(i, v, rows)
                     for j, w in itertools.islice(queue, 1):
-                        pending[pool.submit(task, j, w)] = (j, w)
+                        pending[pool.submit(task, j, w)] = (j, w, 0)
         except BaseException:
             for fut in pending:
                 fut.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=False)
             raise
 
 

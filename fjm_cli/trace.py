@@ -29,7 +29,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fjm_cli.atomic import atomic_path, free_bytes, is_disk_full
+from fjm_cli.atomic import atomic_path, free_bytes, is_disk_full, json_text
 from fjm_cli.config import dump_yaml, load_yaml
 from fjm_cli.provenance import stamp
 from fjm_cli.result import SimResult
@@ -224,7 +224,7 @@ class TraceWriter:
             f.attrs["plant_kind"] = self.plant_kind
             f.attrs["joints"] = self.joints
             f.attrs["experiment_yaml"] = dump_yaml(result.experiment)
-            f.attrs["metrics_json"] = json.dumps(result.metrics)
+            f.attrs["metrics_json"] = json_text(result.metrics)
             m = f.create_group("metrics")
             for k, v in result.metrics.items():
                 if isinstance(v, str):

@@ -21,11 +21,12 @@ import json
 import math
 import operator
 import os
+import re
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import partial
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -35,10 +36,11 @@ from fjm_cli.metric_names import METRIC_KEYS
 from fjm_cli.sweep import (
     LOCK,
     Param,
+    RestartingPool,
     Spec,
     SweepError,
     SweepFolder,
-    _warm_up,
+    lost_rows,
     parse_param,
     run_point,
 )
@@ -84,15 +86,41 @@ class Expression:
             if isinstance(node, ast.UnaryOp):
                 return -ev(node.operand) if isinstance(node.op, ast.USub) else ev(node.operand)
             assert isinstance(node, ast.BinOp)
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
+            left, right = ev(node.left), ev(node.right)
+            if isinstance(node.op, ast.Div) and right == 0.0:
+                return math.nan  # no value: the trial is recorded, never the best
+            try:
+                return _OPS[type(node.op)](left, right)
+            except OverflowError:
+                return math.nan
 
         return ev(self.tree)
+
+
+MAX_EXPRESSION = 1000  # characters of an objective or constraint
+MAX_TERMS = 100  # metrics, numbers and operators in one
+
+
+def _parse(text: str, what: str) -> ast.expr:
+    """The syntax tree of a short expression (bounded before Python's parser sees it)."""
+    if len(text) > MAX_EXPRESSION:
+        raise TuneError(f"{what}: {len(text)} characters; at most {MAX_EXPRESSION}")
+    if sum(text.count(c) for c in "+-*/<>=") + len(re.findall(r"\w+", text)) > 2 * MAX_TERMS:
+        raise TuneError(f"{what}: more than {MAX_TERMS} terms; write a shorter expression")
+    if text.count("(") > 32:
+        raise TuneError(f"{what}: nested too deeply (more than 32 parentheses)")
+    try:
+        return ast.parse(text.strip(), mode="eval").body
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        raise TuneError(
+            f"{what} {text[:60]!r}: does not parse (use metrics, numbers, + - * /)"
+        ) from None
 
 
 def parse_expression(text: str, what: str = "--objective") -> Expression:
     """An Expression, or a TuneError naming what does not parse or is not a metric."""
     try:
-        tree = ast.parse(text.strip(), mode="eval").body
+        tree = _parse(text, what)
     except SyntaxError:
         raise TuneError(
             f"{what} {text!r}: does not parse (use metrics, numbers, + - * /)"
@@ -102,6 +130,8 @@ def parse_expression(text: str, what: str = "--objective") -> Expression:
         number = isinstance(node, ast.Constant) and type(node.value) in (int, float)
         if not (number or isinstance(node, allowed)):
             raise TuneError(f"{what} {text!r}: only metrics, numbers and + - * / are allowed")
+        if number and not _finite(node.value):
+            raise TuneError(f"{what} {text!r}: {node.value!r:.20} is not a finite number")
     expr = Expression(text.strip(), tree)
     bad = sorted(expr.metrics - set(METRIC_KEYS))
     if bad:
@@ -132,16 +162,28 @@ class Constraint:
 
 def parse_constraint(text: str) -> Constraint:
     try:
-        tree = ast.parse(text.strip(), mode="eval").body
+        tree = _parse(text, "--constraint")
     except SyntaxError:
         raise TuneError(f"--constraint {text!r}: does not parse, e.g. max_abs_tau<=0.5") from None
     if not (isinstance(tree, ast.Compare) and len(tree.ops) == 1 and type(tree.ops[0]) in _CMP):
         raise TuneError(f"--constraint {text!r}: expected EXPRESSION <= NUMBER (or <, >=, >)")
     right = tree.comparators[0]
-    if not (isinstance(right, ast.Constant) and isinstance(right.value, int | float)):
-        raise TuneError(f"--constraint {text!r}: the right side must be a number")
+    sign = 1.0
+    if isinstance(right, ast.UnaryOp) and isinstance(right.op, ast.USub | ast.UAdd):
+        sign = -1.0 if isinstance(right.op, ast.USub) else 1.0
+        right = right.operand
+    number = isinstance(right, ast.Constant) and type(right.value) in (int, float)
+    if not number or not _finite(right.value):
+        raise TuneError(f"--constraint {text!r}: the right side must be a finite number")
     lhs = parse_expression(ast.unparse(tree.left), "--constraint")
-    return Constraint(text.strip(), lhs, _CMP[type(tree.ops[0])], float(right.value))
+    return Constraint(text.strip(), lhs, _CMP[type(tree.ops[0])], sign * float(right.value))
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
 
 
 # -------------------------------------------------------------------------------- the study
@@ -285,10 +327,7 @@ def run_tune(
     _prepare(out, manifest, sf)
     try:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-        storage = f"sqlite:///{(out / DB).resolve()}"
-        study = optuna.create_study(
-            study_name="fjm", storage=storage, direction="minimize", load_if_exists=True
-        )
+        study = _open_study(out, sf)
         prog = TuneProgress(total=spec.trials)
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             study.tell(t.number, state=TrialState.FAIL)  # in flight when the tuner died
@@ -309,6 +348,52 @@ def run_tune(
         sf.unlock()
 
 
+def _open_study(out: Path, sf: SweepFolder):
+    """The study of ``out/study.db``. A folder whose results.csv holds trials but whose
+    study.db is missing, empty, damaged or without them is refused: the study would start
+    over and the rows rebuilt from it would drop the old ones."""
+    import optuna
+
+    db = out / DB
+    rows = _result_rows(sf)
+    if db.exists() and db.stat().st_size > 0:
+        with open(db, "rb") as fh:
+            if fh.read(16) != b"SQLite format 3\x00":
+                raise TuneError(f"{db}: not an SQLite database (damaged?); choose another --out")
+    elif rows:
+        what = "is empty" if db.exists() else "is missing"
+        raise TuneError(
+            f"{db}: {what}, but results.csv holds {rows} trial(s); the study cannot resume "
+            "without it. Restore study.db, or choose another --out"
+        )
+    storage = f"sqlite:///{db.resolve()}"
+    try:
+        study = optuna.create_study(
+            study_name="fjm", storage=storage, direction="minimize", load_if_exists=True
+        )
+        n = len(study.get_trials(deepcopy=False))
+    except Exception as err:  # sqlalchemy's DatabaseError and kin: a damaged file
+        if isinstance(err, OSError | KeyboardInterrupt):
+            raise
+        reason = str(err).splitlines()[0][:160] or type(err).__name__
+        raise TuneError(f"{db}: not a readable study ({reason}); choose another --out") from None
+    if rows and n < rows:
+        raise TuneError(
+            f"{db}: holds {n} trial(s), but results.csv holds {rows}; the study does not "
+            "match its rows (replaced?). Restore study.db, or choose another --out"
+        )
+    return study
+
+
+def _result_rows(sf: SweepFolder) -> int:
+    """Data rows in results.csv (0 when it is absent)."""
+    try:
+        with open(sf.results, "rb") as fh:
+            return max(0, sum(1 for line in fh if line.strip()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
 def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
     from fjm_cli.atomic import MANIFEST, check_target
 
@@ -317,7 +402,11 @@ def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
         raise TuneError(f"{out}: exists and is not a folder")
     f = out / TUNE
     if f.exists():
-        old = load_yaml(f.read_text()) or {}
+        from fjm_cli.config import parse_yaml_file
+
+        old = parse_yaml_file(f, "tune manifest") or {}
+        if not isinstance(old, dict):
+            raise TuneError(f"{f}: not a tune manifest (damaged?); choose another --out")
         for key in ("base", "tune"):
             if json.dumps(old.get(key), sort_keys=True) != json.dumps(
                 manifest[key], sort_keys=True
@@ -382,7 +471,12 @@ def _tell(study, trial, spec: TuneSpec, row: dict[str, Any]) -> float | None:
 def _ask(study, spec: TuneSpec, k: int):
     study.sampler = _sampler(spec, k)
     trial = study.ask()
-    params = {p.label: trial.suggest_float(p.label, p.low, p.high) for p in spec.params}
+    params = {
+        p.label: trial.suggest_int(p.label, p.low, int(p.high))
+        if isinstance(p.low, int)
+        else trial.suggest_float(p.label, p.low, p.high)
+        for p in spec.params
+    }
     return trial, params
 
 
@@ -397,7 +491,10 @@ def _drive(study, spec: TuneSpec, task, width: int, submit, first_done, sf, prog
             pending[submit(task, trial.number, values)] = (trial, values)
         for fut in first_done(list(pending)):
             trial, values = pending.pop(fut)
-            row = fut.result()
+            try:
+                row = fut.result()
+            except BrokenProcessPool:  # its worker died: an error trial, the study goes on
+                row = lost_rows(trial.number, "the worker process died during this trial")
             value = _tell(study, trial, spec, row)
             sf.append(trial.number, values, row)
             prog.done += 1
@@ -419,10 +516,7 @@ def _tune_local(study, spec, task, jobs, sf, prog, cb) -> None:
     if jobs == 1:  # in this process, one trial at a time (the reproducible mode)
         _drive(study, spec, task, 1, _run_now, lambda futs: futs, sf, prog, cb)
         return
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(
-        jobs, mp_context=ctx, initializer=_warm_up, initargs=(os.getpid(),)
-    ) as pool:
+    with RestartingPool(jobs) as pool:
         try:
             _drive(
                 study,
@@ -436,7 +530,7 @@ def _tune_local(study, spec, task, jobs, sf, prog, cb) -> None:
                 cb,
             )
         except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=False)
             raise
 
 

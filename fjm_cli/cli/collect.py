@@ -6,8 +6,25 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
-from fjm_cli.cli.common import EXIT_OK, fail, invalid_input_exits, out_console
+from fjm_cli.cli.common import EXIT_OK, err_console, fail, invalid_input_exits, out_console
+
+
+def check_table_target(out: Path, force: bool, ours) -> None:
+    """Refuse to replace a folder, a file of an fjm folder, or (without --force) a file that
+    is not one of this command's own tables."""
+    from fjm_cli.atomic import owning_fjm_folder
+
+    if out.is_dir():
+        raise fail(f"--out {out}: is a folder; give a file name")
+    owner = owning_fjm_folder(out)
+    if out.exists() and owner is not None:
+        raise fail(
+            f"--out {out}: belongs to the fjm folder {owner}; choose a file outside it",
+        )
+    if out.exists() and not force and not ours(out):
+        raise fail(f"--out {out}: exists and fjm collect did not write it (use --force)")
 
 
 def collect(
@@ -17,21 +34,38 @@ def collect(
     out: Annotated[
         Path, typer.Option("--out", "-o", help="The table: a .csv or .parquet file.")
     ] = Path("runs.csv"),
+    force: Annotated[
+        bool, typer.Option("--force", "-f", help="Replace an existing file fjm did not write.")
+    ] = False,
 ) -> None:
     """Gather every run (metrics.json) and sweep or tune point (results.csv) found under the
     folders into one table: source, name, key settings (controller, network, gains, leakage
     or sigma, reference, step), status, t_end and every metric.
 
+    An existing --out is replaced only if it is an earlier collect table, or with --force;
+    a file that belongs to an fjm folder (a sweep's results.csv) is never replaced. A folder
+    whose files are damaged is skipped with a warning.
+
     Example: fjm collect results/ --out results/runs.csv
     """
     from fjm_cli.atomic import atomic_path, write_text
-    from fjm_cli.collect import COLUMNS, collect, to_csv
+    from fjm_cli.collect import COLUMNS, collect, is_collect_table, to_csv
 
     suffix = out.suffix.lower()
     if suffix not in {".csv", ".parquet"}:
         raise fail(f"--out {out}: expected a .csv or .parquet file")
+    check_table_target(out, force, is_collect_table)
+    for f in folders:
+        if not f.exists():
+            raise fail(f"{f}: no such folder")
+        if not f.is_dir():
+            raise fail(f"{f}: not a folder (collect searches folders)")
+
+    def warn(text: str) -> None:
+        err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
+
     with invalid_input_exits():
-        rows = collect(folders)
+        rows = collect(folders, warn)
         if suffix == ".csv":
             write_text(out, to_csv(rows))
         else:

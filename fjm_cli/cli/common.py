@@ -64,9 +64,9 @@ JsonOption = Annotated[
 
 
 def print_json(doc: dict[str, Any]) -> None:
-    import json
+    from fjm_cli.atomic import json_text
 
-    typer.echo(json.dumps(doc, indent=2, default=str))
+    typer.echo(json_text(doc), nl=False)
 
 
 FormatOption = Annotated[

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import sys
+from typing import Any
+
 import typer
+from typer.core import TyperGroup
 
 from fjm_cli import __version__
 from fjm_cli.cli.collect import collect
@@ -15,8 +19,60 @@ from fjm_cli.cli.sweep import sweep
 from fjm_cli.cli.tune import tune
 from fjm_cli.cli.validate import validate
 
+
+def _click_errors() -> tuple[tuple[type, ...], tuple[type, ...]]:
+    """click's UsageError and ClickException classes: typer >= 0.2x vendors click, older
+    typer uses click itself (the floors)."""
+    mods = []
+    try:
+        from typer._click import exceptions as vendored
+
+        mods.append(vendored)
+    except ImportError:
+        pass
+    try:
+        from click import exceptions as real
+
+        mods.append(real)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(m.UsageError for m in mods), tuple(m.ClickException for m in mods)
+
+
+class _OneLineErrors(TyperGroup):
+    """Usage errors as one complete line on stderr (``error: fjm run: No such option: -x``),
+    exit 2, instead of click's usage block whose first line is not the error."""
+
+    def main(self, args: Any = None, prog_name: Any = None, complete_var: Any = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:  # fmt: skip
+        usage, other = _click_errors()
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except usage as err:
+            ctx = getattr(err, "ctx", None)
+            if type(err).__name__ == "NoArgsIsHelpError" and ctx is not None:
+                typer.echo(ctx.get_help())  # bare `fjm`: the help, as before
+                rv = 2
+            else:
+                where = ctx.command_path if ctx is not None else "fjm"
+                hint = f" (see {where} --help)" if ctx is not None else ""
+                msg = " ".join(err.format_message().split())
+                typer.echo(f"error: {where}: {msg}{hint}", err=True)
+                rv = 2
+        except other as err:
+            typer.echo(f"error: {' '.join(err.format_message().split())}", err=True)
+            rv = err.exit_code
+        except (typer.Abort, KeyboardInterrupt):
+            typer.echo("error: interrupted", err=True)
+            rv = 130
+        if not standalone_mode:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 app = typer.Typer(
     name="fjm",
+    cls=_OneLineErrors,
     help="Adaptive neural-network backstepping control of a flexible-joint manipulator: run, "
     "compare, sweep, tune and plot experiments described in YAML files.\n\n"
     "Exit codes: 0 finished, 1 diverged, 2 invalid input, 3 comparison gate failed, "

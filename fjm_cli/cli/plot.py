@@ -33,6 +33,12 @@ def plot(
     ] = None,
     fmt: FormatOption = "png",
     metric: Annotated[str, typer.Option(help="Metric of sweep figures.")] = "itae",
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", "-f", help="Replace files of the same name that fjm did not write."
+        ),
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
     """Draw figures (PNG, or PDF with --format pdf).
@@ -41,18 +47,25 @@ def plot(
     tracking error), the torque, each network's output against the function it learns, and
     alpha_hat with the weight norms. For a sweep: the metric against the swept parameter, or a
     stability map for two parameters.
+
+    A figure never replaces a file that fjm did not write (use --force); if one would,
+    nothing is written.
     """
+    from fjm_cli.atomic import staged_files
     from fjm_cli.plotting import all_figures
     from fjm_cli.trace import read_trace
 
     fmt = check_format(fmt)
     if not path.exists():
         raise fail(f"{path}: no such file or folder")
+    if out is not None and out.exists() and not out.is_dir():
+        raise fail(f"--out {out}: exists and is not a folder")
     with invalid_input_exits():
         if path.is_dir() and (path / "sweep.yaml").is_file():
             from fjm_cli.sweep_plots import sweep_figures
 
-            written = sweep_figures(path, out or path, fmt, metric)
+            with staged_files(out or path, force) as (tmp, written):
+                written += sweep_figures(path, tmp, fmt, metric)
         else:
             if path.is_file():
                 traces, default_out = [path], path.parent
@@ -65,7 +78,9 @@ def plot(
                     f"{path}: neither a trace, a run folder (trace.h5), a comparison "
                     "(comparison.csv) nor a sweep (sweep.yaml)"
                 )
-            written = all_figures([read_trace(t) for t in traces], out or default_out, fmt)
+            results = [read_trace(t) for t in traces]
+            with staged_files(out or default_out, force) as (tmp, written):
+                written += all_figures(results, tmp, fmt)
     if not quiet:
         for w in written:
             out_console.print(f"wrote {w}", highlight=False)

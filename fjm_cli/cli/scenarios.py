@@ -9,6 +9,7 @@ import typer
 
 from fjm_cli.cli.common import (
     EXIT_OK,
+    ForceOption,
     JsonOption,
     QuietOption,
     err_console,
@@ -36,12 +37,14 @@ def scenarios(
         Path, typer.Option("--out", "-o", help="Output folder.", file_okay=False)
     ] = Path("results/scenarios"),
     plots: Annotated[bool, typer.Option(help="Draw each scenario's figures.")] = True,
+    force: ForceOption = False,
     quiet: QuietOption = False,
     json_: JsonOption = False,
 ) -> None:
     """Run each controller under each scenario overlay (one comparison per scenario, in
     OUT/<scenario>/) and write OUT/summary.csv and OUT/summary.md: one row per scenario and
-    controller. Diverged runs are rows, not failures.
+    controller. Diverged runs are rows, not failures. OUT is written as a whole when every run
+    is done; an existing OUT is replaced only with --force, and only if fjm wrote all of it.
 
     Example: fjm scenarios configs/paper/cnn.yaml configs/robust/cnn.yaml
     -S configs/scenarios/payload.yaml
@@ -61,7 +64,7 @@ def scenarios(
             err_console.print(f"{name}: {line}", highlight=False)
 
     with invalid_input_exits():
-        header, body = run_scenarios(list(controllers), list(files), out, plots, show)
+        header, body = run_scenarios(list(controllers), list(files), out, plots, show, force)
     if json_:
         print_json({"folder": str(out), "rows": [dict(zip(header, b, strict=True)) for b in body]})
     elif not quiet:

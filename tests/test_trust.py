@@ -1,0 +1,534 @@
+"""Trust, round two (issue 18): nothing the user owns is lost, no stale or wrong result, and
+one line with exit 2 or 4 instead of a traceback. Each test runs the command as a user types
+it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import PAPER_CNN, short
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from fjm_cli.cli.main import app
+from fjm_cli.config import dump_yaml, load_yaml
+
+runner = CliRunner()
+FJM = [sys.executable, "-m", "fjm_cli.cli.main"]
+TINY = short(PAPER_CNN, 0.2, dt=1e-3)
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def write(path: Path, data: dict | str) -> Path:
+    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
+    return path
+
+
+def one_line(r, code: int, *words: str) -> None:
+    """Exit ``code`` with one line of error that contains ``words``, and no traceback."""
+    assert r.exit_code == code, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    text = r.output.strip()
+    assert "Traceback" not in text and len(text.splitlines()) == 1, text
+    for w in words:
+        assert w in text, text
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    return write(tmp_path / "tiny.yaml", TINY)
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+# ------------------------------------------------------------------------------- data loss
+def test_scenarios_refuse_an_existing_study_without_force(tmp_path: Path, tiny: Path) -> None:
+    """Item 1: a second `fjm scenarios --out study` neither replaces study/drift nor the
+    user's summary.md; with --force it replaces only what fjm wrote."""
+    sc = write(tmp_path / "drift.yaml", {"uncertainty": {"parameters": {"stiffness": {}}}})
+    study = tmp_path / "study"
+    (study / "drift").mkdir(parents=True)
+    (study / "summary.md").write_text("my notes\n")
+    r = invoke("scenarios", tiny, "-S", sc, "--out", study, "--no-plots")
+    one_line(r, 2, "study", "not empty")
+    assert (study / "summary.md").read_text() == "my notes\n"
+    r = invoke("scenarios", tiny, "-S", sc, "--out", study, "--no-plots", "--force")
+    one_line(r, 2, "not a folder fjm wrote")
+    assert (study / "summary.md").read_text() == "my notes\n"
+    fresh = tmp_path / "fresh"
+    assert invoke("scenarios", tiny, "-S", sc, "--out", fresh, "--no-plots").exit_code == 0
+    assert (fresh / "drift" / "comparison.csv").is_file()
+    one_line(invoke("scenarios", tiny, "-S", sc, "--out", fresh, "--no-plots"), 2, "--force")
+    r = invoke("scenarios", tiny, "-S", sc, "--out", fresh, "--no-plots", "--force")
+    assert r.exit_code == 0, r.output
+    (fresh / "mine.txt").write_text("keep")
+    r = invoke("scenarios", tiny, "-S", sc, "--out", fresh, "--no-plots", "--force")
+    one_line(r, 2, "mine.txt", "did not write")
+    assert (fresh / "mine.txt").read_text() == "keep"
+
+
+def test_scenarios_refuse_two_scenarios_of_one_name_before_running(
+    tmp_path: Path, tiny: Path
+) -> None:
+    """Item 6 and a missing overlay: checked before anything is written."""
+    a = write(tmp_path / "drift.yaml", {"uncertainty": {}})
+    (tmp_path / "other").mkdir()
+    b = write(tmp_path / "other" / "drift.yaml", {"uncertainty": {}})
+    out = tmp_path / "study"
+    one_line(invoke("scenarios", tiny, "-S", a, "-S", b, "--out", out), 2, "drift", "rename")
+    one_line(invoke("scenarios", tiny, "-S", a, "-S", tmp_path / "gone.yaml", "--out", out), 2)
+    assert not out.exists()
+
+
+def test_collect_never_overwrites_what_it_did_not_write(tmp_path: Path, tiny: Path) -> None:
+    """Item 2: an existing file is replaced only if collect wrote it, or with --force; a
+    sweep's results.csv never."""
+    run = tmp_path / "run"
+    assert invoke("run", tiny, "--out", run, "-q").exit_code == 0
+    mine = write(tmp_path / "mine.csv", "my,data\n1,2\n")
+    one_line(invoke("collect", run, "--out", mine), 2, "mine.csv", "--force")
+    assert mine.read_text() == "my,data\n1,2\n"
+    table = tmp_path / "table.csv"
+    assert invoke("collect", run, "--out", table).exit_code == 0
+    assert invoke("collect", run, "--out", table).exit_code == 0  # its own table: replaced
+    assert len(rows(table)) == 1
+    assert invoke("collect", run, "--out", mine, "--force").exit_code == 0
+    assert rows(mine)[0]["name"] == "paper-cnn"
+    sweep = tmp_path / "sweep"
+    r = invoke("sweep", tiny, "-p", "controller.gains.k1=1,2", "--out", sweep, "-j", "1", "-q")
+    assert r.exit_code == 0, r.output
+    before = (sweep / "results.csv").read_bytes()
+    for extra in ([], ["--force"]):
+        r = invoke("collect", run, "--out", sweep / "results.csv", *extra)
+        one_line(r, 2, "results.csv")
+    assert (sweep / "results.csv").read_bytes() == before
+
+
+def test_force_keeps_files_the_user_added(tmp_path: Path, tiny: Path) -> None:
+    """Item 3: --force replaces fjm's files only; a user's notes.txt and myplots/ are kept
+    (the command is refused with one line)."""
+    run = tmp_path / "run"
+    assert invoke("run", tiny, "--out", run, "-q").exit_code == 0
+    (run / "notes.txt").write_text("mine")
+    (run / "myplots").mkdir()
+    (run / "myplots" / "a.png").write_bytes(b"png")
+    one_line(invoke("run", tiny, "--out", run, "--force"), 2, "notes.txt", "myplots/")
+    assert (run / "notes.txt").read_text() == "mine"
+    assert (run / "myplots" / "a.png").read_bytes() == b"png"
+    (run / "notes.txt").unlink()
+    (run / "myplots" / "a.png").unlink()
+    (run / "myplots").rmdir()
+    assert invoke("run", tiny, "--out", run, "--force", "-q").exit_code == 0
+
+
+def test_force_through_a_symlink_leaves_nothing_behind(tmp_path: Path, tiny: Path) -> None:
+    real, link = tmp_path / "real", tmp_path / "link"
+    assert invoke("run", tiny, "--out", real, "-q").exit_code == 0
+    link.symlink_to(real)
+    assert invoke("run", tiny, "--out", link, "--force", "-q").exit_code == 0
+    assert link.is_symlink() and (link / "trace.h5").is_file()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_plot_never_replaces_a_users_file(tmp_path: Path, tiny: Path) -> None:
+    """Item 5: a figure whose name a user's file has is refused (nothing written) unless
+    --force; figures fjm drew are replaced freely, and recorded in the run's manifest."""
+    run = tmp_path / "run"
+    assert invoke("run", tiny, "--out", run, "-q").exit_code == 0
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "torque.png").write_bytes(b"my figure")
+    one_line(invoke("plot", run, "--out", mine), 2, "torque.png", "--force")
+    assert sorted(p.name for p in mine.iterdir()) == ["torque.png"]
+    assert (mine / "torque.png").read_bytes() == b"my figure"
+    assert invoke("plot", run, "--out", mine, "--force", "-q").exit_code == 0
+    assert (mine / "torque.png").read_bytes() != b"my figure"
+    assert invoke("plot", run, "-q").exit_code == 0  # into the run folder: fjm's own
+    assert invoke("plot", run, "-q").exit_code == 0  # again: its own figures are replaced
+    assert invoke("run", tiny, "--out", run, "--force", "-q").exit_code == 0
+
+
+def test_two_runs_into_one_folder_do_not_race(tmp_path: Path, tiny: Path) -> None:
+    """Item 4: two `fjm run --out race` at once: one writes, the other is refused."""
+    out = tmp_path / "race"
+    env = {**os.environ, "CI": "true"}
+    procs = [
+        subprocess.Popen(
+            [*FJM, "run", str(tiny), "--out", str(out), "--set", "simulation.duration=3",
+             "--set", "simulation.steady_state_from=1", "-q"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        )  # fmt: skip
+        for _ in range(2)
+    ]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(c for c, _ in results)
+    assert codes == [0, 2], results
+    refused = next(err for c, err in results if c == 2)
+    assert "another fjm command is writing" in refused or "not empty" in refused, refused
+    assert (out / "trace.h5").is_file()
+
+
+def _tune(folder: Path, tiny: Path, *extra: str):
+    return invoke(
+        "tune", tiny, "-p", "controller.gains.k1=0.5..3", "--objective", "itae",
+        "--trials", "2", "--seed", "0", "-j", "1", "--out", folder, "-q", *extra,
+    )  # fmt: skip
+
+
+def test_a_study_without_its_database_is_refused(tmp_path: Path, tiny: Path) -> None:
+    """Items 7 and 15: a deleted, emptied or damaged study.db never starts a new study over
+    the old rows."""
+    pytest.importorskip("optuna")
+    out = tmp_path / "tune"
+    r = _tune(out, tiny)
+    assert r.exit_code == 0, r.output
+    before = (out / "results.csv").read_bytes()
+    db = out / "study.db"
+    saved = db.read_bytes()
+    db.write_bytes(b"")
+    one_line(_tune(out, tiny), 2, "study.db", "empty")
+    db.unlink()
+    one_line(_tune(out, tiny), 2, "study.db", "missing")
+    db.write_bytes(b"this is not sqlite" * 100)
+    one_line(_tune(out, tiny), 2, "study.db", "not an SQLite")
+    db.write_bytes(b"SQLite format 3\x00" + b"\x01" * 4000)
+    one_line(_tune(out, tiny), 2, "study.db")
+    assert (out / "results.csv").read_bytes() == before
+    db.write_bytes(saved)
+    assert _tune(out, tiny).exit_code == 0
+
+
+# ----------------------------------------------------------------------- wrong or stale
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_overlapping_params_are_refused(tmp_path: Path, tiny: Path, command: str) -> None:
+    """Item 8: two --param that set the same field."""
+    grid = ("controller.gains.k1=1,2", "controller.gains.*=3,4")
+    if command == "tune":
+        grid = ("controller.gains.k1=1..2", "controller.gains.*=3..4")
+        pytest.importorskip("optuna")
+    extra = ["--objective", "itae"] if command == "tune" else []
+    r = invoke(command, tiny, "-p", grid[0], "-p", grid[1], "--out", tmp_path / "o", *extra)
+    one_line(r, 2, "controller.gains.k1", "one --param")
+    r = invoke(command, tiny, "-p", grid[1].replace("*", "k2+controller.gains.k2"),
+               "--out", tmp_path / "o", *extra)  # fmt: skip
+    one_line(r, 2, "twice")
+    assert not (tmp_path / "o").exists()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(max_size=40))
+def test_any_text_reads_back_the_same(text: str) -> None:
+    """Item 9 (property): every string fjm writes into YAML reads back as that string."""
+    doc = {"name": text, "description": text, "list": [text], text or "k": 1.5}
+    assert load_yaml(dump_yaml(doc)) == doc
+
+
+NAME_CHARS = "abcdefxyzEIO0123456789_.+-"
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+          HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(
+    name=st.text(NAME_CHARS, min_size=1, max_size=12).filter(lambda s: s not in {".", ".."}),
+    description=st.text(max_size=30),
+)
+def test_names_round_trip_through_the_files_fjm_writes(
+    tmp_path_factory, name: str, description: str
+) -> None:
+    """Item 9: a run with any valid name and description (1e5, 0o17, a newline) writes a
+    config.yaml that validates, and the same run again is a cache hit."""
+    folder = tmp_path_factory.mktemp("names")
+    exp = {**TINY, "name": name, "description": description}
+    src = folder / "e.yaml"
+    src.write_text(dump_yaml(exp))
+    out = folder / "run"
+    r = invoke("run", src, "--out", out, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["cached"] is False
+    config = out / "config.yaml"
+    assert invoke("validate", config).exit_code == 0
+    assert load_yaml(config.read_text())["name"] == name
+    assert load_yaml(config.read_text())["description"] == description
+    again = invoke("run", src, "--out", out, "--json")
+    assert again.exit_code == 0 and json.loads(again.output)["cached"] is True
+
+
+def test_a_newline_in_an_argument_stays_in_its_comment(tmp_path: Path, tiny: Path) -> None:
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [*FJM, "run", str(tiny), "--out", str(out), "-q", "--set", 'description="a\nname: evil"'],
+        capture_output=True, text=True, env={**os.environ, "CI": "true"},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    text = (out / "config.yaml").read_text()
+    assert not any(line.startswith("name: evil") for line in text.splitlines()), text
+    assert "# command: " in text and "\\n" in text  # the newline escaped in its comment
+    assert load_yaml(text)["description"] == "a name: evil"  # YAML folds the quoted newline
+    assert load_yaml(text)["name"] == "paper-cnn"
+
+
+@pytest.mark.parametrize("damage", ["truncate", "empty", "flip"])
+def test_a_damaged_trace_is_no_cache_hit(tmp_path: Path, tiny: Path, damage: str) -> None:
+    """Item 10: the cache checks the size and checksum of every file it wrote."""
+    out = tmp_path / "run"
+    assert invoke("run", tiny, "--out", out, "-q").exit_code == 0
+    trace = out / "trace.h5"
+    data = trace.read_bytes()
+    if damage == "truncate":
+        trace.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        trace.write_bytes(b"")
+    else:
+        trace.write_bytes(data[:-100] + bytes(b ^ 0xFF for b in data[-100:]))
+    r = invoke("run", tiny, "--out", out, "--json")
+    assert r.exit_code == 2 and "cached" not in r.output  # not a hit; not replaced silently
+    r = invoke("run", tiny, "--out", out, "--json", "--force")
+    assert r.exit_code == 0 and json.loads(r.output)["cached"] is False
+    assert json.loads(invoke("run", tiny, "--out", out, "--json").output)["cached"] is True
+
+
+def test_json_is_always_valid_json(tmp_path: Path) -> None:
+    """Item 11: an infinite metric is written as null with a reason, in --json and in
+    metrics.json (strict parsers refuse Infinity)."""
+    from fjm_cli.atomic import json_text
+
+    doc = {"metrics": {"itae": float("inf"), "iae": float("nan"), "rmse": 1.0}}
+    text = json_text(doc)
+    parsed = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert parsed["metrics"] == {"itae": None, "iae": None, "rmse": 1.0}
+    assert parsed["non_finite"] == ["metrics.itae (inf)", "metrics.iae (nan)"]
+    exp = write(tmp_path / "big.yaml", {**TINY, "controller": {"kind": "pd", "kp": 1e300}})
+    r = invoke("run", exp, "--out", tmp_path / "r", "--json")
+    doc = json.loads(r.output, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
+    on_disk = (tmp_path / "r" / "metrics.json").read_text()
+    json.loads(on_disk, parse_constant=lambda c: pytest.fail(f"{c} in metrics.json"))
+    assert r.exit_code in (0, 1) and doc["metrics"]["status"] in {"ok", "diverged"}
+
+
+def test_integer_fields_sweep_over_integers(tmp_path: Path, tiny: Path) -> None:
+    """Item 12: order=1:4:4 sweeps 1, 2, 3, 4 (not error rows); 1:4:3 (2.5) is refused
+    before any point runs; tune draws whole numbers."""
+    out = tmp_path / "s"
+    r = invoke("sweep", tiny, "-p", "controller.approximator.order=1:4:4", "--out", out, "-q",
+               "-j", "1")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    got = rows(out / "results.csv")
+    assert [g["controller.approximator.order"] for g in got] == ["1", "2", "3", "4"]
+    assert all(g["status"] == "ok" for g in got), got
+    r = invoke("sweep", tiny, "-p", "controller.approximator.order=1:4:3", "--out",
+               tmp_path / "t")  # fmt: skip
+    one_line(r, 2, "whole number")
+    one_line(invoke("sweep", tiny, "-p", "controller.approximator.order=1,2.5",
+                    "--out", tmp_path / "t"), 2, "whole number")  # fmt: skip
+    assert not (tmp_path / "t").exists()
+    pytest.importorskip("optuna")
+    tune = tmp_path / "tune"
+    r = invoke("tune", tiny, "-p", "controller.approximator.order=1..5", "--objective", "itae",
+               "--trials", "3", "-j", "1", "--out", tune, "-q")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    got = rows(tune / "results.csv")
+    assert got and all(g["status"] == "ok" for g in got), got
+    assert all(g["controller.approximator.order"] in list("12345") for g in got)
+
+
+# ----------------------------------------------------------------------- no tracebacks
+@pytest.mark.parametrize(
+    "objective", ["itae/0", "itae/(iae-iae)", "1e999*itae", "itae" + "+itae" * 3000, "x" * 100_000]
+)
+def test_objectives_never_crash_a_study(tmp_path: Path, tiny: Path, objective: str) -> None:
+    """Items 13 and 22: a zero denominator gives a trial without a value; a huge expression
+    is refused."""
+    pytest.importorskip("optuna")
+    out = tmp_path / "t"
+    r = invoke("tune", tiny, "-p", "controller.gains.k1=1..2", "--objective", objective,
+               "--trials", "2", "-j", "1", "--out", out, "-q")  # fmt: skip
+    if "/" in objective:
+        assert r.exit_code == 0, r.output
+        assert len(rows(out / "results.csv")) == 2
+        again = invoke("tune", tiny, "-p", "controller.gains.k1=1..2", "--objective",
+                       objective, "--trials", "3", "-j", "1", "--out", out, "-q")  # fmt: skip
+        assert again.exit_code == 0, again.output
+    else:
+        one_line(r, 2, "--objective")
+
+
+def test_a_negative_constraint_bound_is_a_bound(tmp_path: Path, tiny: Path) -> None:
+    from fjm_cli.tune import parse_constraint
+
+    c = parse_constraint("itae<=-1")
+    assert c.bound == -1.0 and c.violation({"itae": 0.5}) == 1.5
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "simulation.dt=5e-324",
+        "simulation.duration=1e308",
+        "simulation.record_every=100000000000000000000000",
+        "controller.kind=[1]",
+        "plant.links.².mass=1",
+        "description=!!timestamp foo",
+        "description=!!float abc",
+        "uncertainty.noise={std: [0, 0, 0, 0], seed: 99999999999999999999999}",
+    ],
+)
+def test_bad_values_are_one_line(tiny: Path, override: str) -> None:
+    """Items 14, 17, 21 and the smaller ones."""
+    r = invoke("run", tiny, "--set", override, "--out", "nowhere")
+    one_line(r, 2)
+    assert not Path("nowhere").exists()
+
+
+def test_a_list_reference_then_a_field_of_its_item(tmp_path: Path, tiny: Path) -> None:
+    r = invoke("run", tiny, "--set", "reference=[1]", "--set", "reference.0.offset=1")
+    one_line(r, 2, "reference")
+
+
+@pytest.mark.parametrize("value", ["plant.initial_state=[0,0,0,0]", "uncertainty.actuator=="])
+def test_yaml_errors_in_sweep_values(tmp_path: Path, tiny: Path, value: str) -> None:
+    """Item 18."""
+    one_line(invoke("sweep", tiny, "-p", value, "--out", tmp_path / "s"), 2, "--param")
+
+
+@pytest.mark.parametrize(
+    ("metrics", "config"),
+    [
+        ("[1, 2]", "name: a"),
+        ('"text"', "name: a"),
+        ("{not json", "name: a"),
+        ('{"status": "ok"}', "- a\n- b"),
+        ('{"status": "ok"}', "name: [unclosed"),
+        ('{"status": "ok"}', "description: !!timestamp foo"),
+        ('{"status": "ok"}', "name: !!python/object:os.system x"),
+    ],
+)
+def test_collect_skips_a_damaged_folder(tmp_path: Path, tiny: Path, metrics, config) -> None:
+    """Items 19 and 20: one bad folder is skipped with one warning; collect and the cache go
+    on."""
+    good = tmp_path / "all" / "good"
+    assert invoke("run", tiny, "--out", good, "-q").exit_code == 0
+    bad = tmp_path / "all" / "bad"
+    bad.mkdir()
+    (bad / "metrics.json").write_text(metrics)
+    (bad / "config.yaml").write_text(config)
+    table = tmp_path / "t.csv"
+    r = invoke("collect", tmp_path / "all", "--out", table)
+    assert r.exit_code == 0, r.output
+    assert "warning: skipped" in r.output and str(bad) in r.output
+    assert [row["name"] for row in rows(table)] == ["paper-cnn"]
+    # the cache check on the same damage: no hit, no crash
+    (good / "metrics.json").write_text(metrics)
+    (good / "config.yaml").write_text(config)
+    r = invoke("run", tiny, "--out", good)
+    one_line(r, 2, "not empty")
+
+
+def test_collect_skips_foreign_result_columns(tmp_path: Path, tiny: Path) -> None:
+    sweep = tmp_path / "all" / "s"
+    r = invoke("sweep", tiny, "-p", "controller.gains.k1=1,2", "--out", sweep, "-j", "1", "-q")
+    assert r.exit_code == 0
+    (sweep / "results.csv").write_text("a,b\n1,2\n")
+    r = invoke("collect", tmp_path / "all", "--out", tmp_path / "t.csv")
+    assert r.exit_code == 0 and "warning: skipped" in r.output, r.output
+
+
+def test_collect_and_plot_usage_errors_exit_2(tmp_path: Path) -> None:
+    one_line(invoke("collect", tmp_path / "nonexistent"), 2, "no such folder")
+    f = tmp_path / "file"
+    f.write_text("x")
+    one_line(invoke("plot", tmp_path, "--out", f), 2, "not a folder")
+
+
+@pytest.mark.parametrize("kind", ["dev", "fifo", "big"])
+def test_validate_reads_only_regular_small_files(tmp_path: Path, kind: str) -> None:
+    """Item 23: /dev/zero and a FIFO are refused at once; a big file after limit + 1 bytes."""
+    if kind == "dev":
+        path = Path("/dev/zero")
+    elif kind == "fifo":
+        path = tmp_path / "fifo"
+        os.mkfifo(path)
+    else:
+        path = tmp_path / "big.yaml"
+        path.write_text("# " + "x" * (1 << 21))
+    start = time.monotonic()
+    r = invoke("validate", path)
+    one_line(r, 2, str(path))
+    assert time.monotonic() - start < 60  # it returned at all: no endless read, no hang
+
+
+def test_usage_errors_are_one_line() -> None:
+    one_line(invoke("run", "--bogus"), 2, "fjm run", "--bogus")
+    one_line(invoke("run"), 2, "Missing argument")
+    one_line(invoke("sweep", "x.yaml", "--jobs", "many"), 2, "--jobs")
+
+
+def test_validation_errors_say_the_field_on_the_first_line(tmp_path: Path) -> None:
+    bad = write(tmp_path / "bad.yaml", {"controller": {"gains": {"k1": -1}}, "plant": {"x": 1}})
+    r = invoke("validate", bad)
+    assert r.exit_code == 2
+    first = r.output.strip().splitlines()[0]
+    assert "bad.yaml" in first and ("controller.gains.k1" in first or "plant.x" in first), first
+
+
+def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path) -> None:
+    """Item 16: kill -9 of a pool worker: the sweep restarts the pool, runs the lost points
+    again and finishes with every row."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen(
+        [*FJM, "sweep", str(tiny), "-p", "controller.gains.k1=0.5:3:16", "--out", str(out),
+         "-j", "2", "--batch", "1", "--set", "simulation.duration=4",
+         "--set", "simulation.steady_state_from=1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "CI": "true"},
+    )  # fmt: skip
+    killed = False
+    deadline = time.monotonic() + 120
+    while not killed and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        done = len(rows(out / "results.csv")) if (out / "results.csv").exists() else 0
+        kids = _children(proc.pid)
+        if done >= 1 and kids:
+            os.kill(kids[-1], 9)
+            killed = True
+    _, err = proc.communicate(timeout=300)
+    assert killed, "no worker to kill"
+    assert proc.returncode == 0, err
+    got = rows(out / "results.csv")
+    assert sorted(int(g["point"]) for g in got) == list(range(16)), got
+    assert "Traceback" not in err
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    # the spawn start method also runs a resource tracker: the workers run fjm_cli's warm-up
+    workers = []
+    for c in out:
+        try:
+            cmd = Path(f"/proc/{c}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"spawn_main" in cmd:
+            workers.append(c)
+    return workers
