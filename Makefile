@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test test-floors lint format paper gate bench sweep-gains sweep-order scenarios robustness robust tune chain clean
+.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust tune chain clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -47,6 +47,12 @@ bench: $(STAMP)  ## speed: loop vs solve_ivp, chains, first runs and compile tim
 	$(BIN)/python bench/bench_loop.py
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_imports.py
+
+FUZZ_CASES ?= 10000
+FUZZ_SEED  ?= 1
+
+fuzz: $(STAMP)  ## the command-line fuzzer: 10,000 random cases (FUZZ_CASES, FUZZ_SEED), zero tracebacks
+	$(BIN)/python tests/fuzz.py --cases $(FUZZ_CASES) --seed $(FUZZ_SEED)
 
 clean:  ## remove what fjm wrote under results/ (folders with its .fjm.json) and caches
 	$(PYTHON) -c "import pathlib, shutil; [shutil.rmtree(m.parent, ignore_errors=True) \

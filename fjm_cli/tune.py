@@ -174,7 +174,7 @@ def parse_constraint(text: str) -> Constraint:
         right = right.operand
     number = isinstance(right, ast.Constant) and type(right.value) in (int, float)
     if not number or not _finite(right.value):
-        raise TuneError(f"--constraint {text!r}: the right side must be a finite number")
+        raise TuneError(f"--constraint {text!r}: the right side must be a number (finite)")
     lhs = parse_expression(ast.unparse(tree.left), "--constraint")
     return Constraint(text.strip(), lhs, _CMP[type(tree.ops[0])], sign * float(right.value))
 

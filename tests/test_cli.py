@@ -159,9 +159,12 @@ def test_non_empty_output_folder_is_refused_without_force(tmp_path, cnn):
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
     mine = tmp_path / "mine"
     assert invoke("run", cnn, "--out", mine, "-q").exit_code == 0
-    (mine / "stale.txt").write_text("fjm's folder, replaced as a whole")
+    (mine / "notes.txt").write_text("a user's file in fjm's folder")
+    r = invoke("run", cnn, "--out", mine, "--force", "-q")  # --force replaces fjm's files only
+    assert r.exit_code == 2 and "notes.txt" in r.output
+    assert (mine / "notes.txt").exists() and (mine / "trace.h5").exists()
+    (mine / "notes.txt").unlink()
     assert invoke("run", cnn, "--out", mine, "--force", "-q").exit_code == 0
-    assert not (mine / "stale.txt").exists() and (mine / "trace.h5").exists()
 
 
 def test_compare_writes_table_figures_and_gates_both_ways(tmp_path, cnn, rbf):

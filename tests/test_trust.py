@@ -167,12 +167,10 @@ def test_two_runs_into_one_folder_do_not_race(tmp_path: Path, tiny: Path) -> Non
     """Item 4: two `fjm run --out race` at once: one writes, the other is refused."""
     out = tmp_path / "race"
     env = {**os.environ, "CI": "true"}
+    cmd = [*FJM, "run", str(tiny), "--out", str(out), "-q", "--set", "simulation.duration=3",
+           "--set", "simulation.steady_state_from=1"]  # fmt: skip
     procs = [
-        subprocess.Popen(
-            [*FJM, "run", str(tiny), "--out", str(out), "--set", "simulation.duration=3",
-             "--set", "simulation.steady_state_from=1", "-q"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        )  # fmt: skip
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         for _ in range(2)
     ]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
