@@ -161,7 +161,7 @@ def closed_loop_rhs(
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns
     (tau, tau_cmd, d_link, d_motor)."""
     d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, xm)
-    tau_cmd = ctl.control(c, z, xm, r, dz)
+    tau_cmd = ctl.control(c, t, z, xm, r, dz)
     if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
         tau = tau_hold
     elif m.max_torque < np.inf:
@@ -197,7 +197,7 @@ def record_row(
     )  # fmt: skip
     for j in range(len(vals)):
         rec[i, j] = vals[j]
-    ctl.record(c, z, dz, xm, r, p, out[0], out[2], out[3], rec, i, len(vals))
+    ctl.record(c, t, z, dz, xm, r, p, out[0], out[2], out[3], rec, i, len(vals))
 
 
 @jit_inline

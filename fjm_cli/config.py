@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import os
 import re
 import types
 import typing
@@ -433,8 +434,48 @@ class NoController(_Model):
     kind: Literal["none"] = Field(description="none")
 
 
+class PluginController(_Model):
+    """A user's controller from one Python file (``fjm_cli.plugin``; ``fjm init controller``)."""
+
+    kind: Literal["plugin"] = Field(description="plugin")
+    module: str = Field(
+        description="the plugin file, relative to the experiment file (stored absolute)"
+    )
+    params: dict[str, float | int] = Field(
+        default_factory=dict, description="values of the parameters the plugin declares"
+    )
+    sha256: str | None = Field(
+        None, description="checksum of the plugin's source, filled in when it is loaded"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _load(cls, data: Any) -> Any:
+        """Load and check the plugin; store its absolute path, its checksum and every
+        parameter (defaults filled in)."""
+        if not isinstance(data, dict) or not isinstance(data.get("module"), str):
+            return data
+        from fjm_cli import plugin
+
+        path = Path(data["module"]).expanduser()
+        if not path.is_absolute():
+            path = Path.cwd() / path
+        path = Path(os.path.normpath(path))
+        given = data.get("params") or {}
+        if not isinstance(given, dict):
+            return data  # the field's own check names it
+        pl = plugin.load(path)
+        return {**data, "module": str(path), "sha256": pl.sha256,
+                "params": pl.param_values(given)}  # fmt: skip
+
+
 Controller = Annotated[
-    NeuralController | ExactController | PDController | ModelNeuralController | NoController,
+    NeuralController
+    | ExactController
+    | PDController
+    | ModelNeuralController
+    | NoController
+    | PluginController,
     Field(discriminator="kind"),
 ]
 CONTROLLER_KINDS = {
@@ -443,6 +484,7 @@ CONTROLLER_KINDS = {
     "pd": PDController,
     "model-neural": ModelNeuralController,
     "none": NoController,
+    "plugin": PluginController,
 }
 
 
@@ -673,10 +715,10 @@ class Experiment(_Model):
                 if chain
                 else "reference: a list of references is for plant.kind chain"
             )
-        if chain and self.controller.kind == "exact":
+        if chain and self.controller.kind in {"exact", "plugin"}:
             raise ValueError(
-                "controller.kind exact is not available for plant.kind chain "
-                "(use neural, model-neural, pd or none)"
+                f"controller.kind {self.controller.kind} is not available for plant.kind chain "
+                "(plugins are single-link only for now; use neural, model-neural, pd or none)"
             )
         unc = self.uncertainty
         sections = [("uncertainty.parameters", unc.parameters)]
@@ -902,6 +944,12 @@ def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
         data = {}
     if not isinstance(data, dict):
         raise ExperimentError(f"{p}: the {what} must be a mapping, got {type(data).__name__}")
+    c = data.get("controller")
+    if isinstance(c, dict) and c.get("kind") == "plugin" and isinstance(c.get("module"), str):
+        module = Path(c["module"]).expanduser()
+        if not module.is_absolute():  # a plugin's path is relative to the file that names it
+            module = resolve_input(p).resolve().parent / module
+            data = {**data, "controller": {**c, "module": os.path.normpath(module)}}
     return data
 
 

@@ -144,7 +144,7 @@ def state_size(c: NamedTuple) -> int:
         return 3 * c.nb + 1
     if isinstance(c, ModelNeuralCtl):
         return 2 * c.nb + 4
-    return 0
+    return _STATE_SIZE.get(type(c), 0)
 
 
 # ------------------------------------------------------------------------ shared small parts
@@ -480,32 +480,72 @@ def none_record(c: NoCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col) 
 
 
 # ------------------------------------------------------------------------- the dispatch
-def control(c, z, xm, r, dz):
-    """The commanded torque; writes the controller's state rates. In compiled code the
-    overload below resolves the kind at compile time; from Python (or with
+def control(c, t, z, xm, r, dz):
+    """The commanded torque at time t; writes the controller's state rates. In compiled code
+    the overload below resolves the kind at compile time; from Python (or with
     NUMBA_DISABLE_JIT) this dispatches on the type."""
+    if type(c) in _TIMED:
+        return _CONTROL[type(c)](c, t, z, xm, r, dz)
     return _CONTROL[type(c)](c, z, xm, r, dz)
 
 
-def record(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+def record(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     """The controller's recorded signals into rec[row, col:]."""
-    _RECORD[type(c)](c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
+    if type(c) in _TIMED:
+        _RECORD[type(c)](c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
+    else:
+        _RECORD[type(c)](c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
 
 
-_CONTROL = {
+_CONTROL: dict[type, object] = {
     NeuralCtl: neural_control,
     ExactCtl: exact_control,
     PDCtl: pd_control,
     ModelNeuralCtl: model_neural_control,
     NoCtl: none_control,
 }
-_RECORD = {
+_RECORD: dict[type, object] = {
     NeuralCtl: neural_record,
     ExactCtl: exact_record,
     PDCtl: pd_record,
     ModelNeuralCtl: model_neural_record,
     NoCtl: none_record,
 }
+_TIMED: set[type] = set()  # kinds whose control and record take the time (plugins)
+_STATE_SIZE: dict[type, int] = {}
+
+
+def register_plugin(pl) -> None:
+    """Add a loaded plugin (``fjm_cli.plugin``) to the dispatch: its state is z[4:4 + n], its
+    signals are written after the common ones."""
+    n, ns = pl.state_size, len(pl.signals)
+    torque, rate, sig = pl.torque, pl.state_rate, pl.signal_fn
+
+    if n > 0:
+
+        def plugin_control(c, t, z, xm, r, dz):
+            rate(c.p, c.plant, xm, r, t, z[4 : 4 + n], dz[4 : 4 + n])
+            return torque(c.p, c.plant, xm, r, t, z[4 : 4 + n])
+    else:
+
+        def plugin_control(c, t, z, xm, r, dz):
+            return torque(c.p, c.plant, xm, r, t, z[4:4])
+
+    if ns > 0:
+
+        def plugin_record(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+            sig(c.p, c.plant, xm, r, t, z[4 : 4 + n], rec[row, col : col + ns])
+    else:
+
+        def plugin_record(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+            pass
+
+    cls = pl.ctl_cls
+    _CONTROL[cls] = jit_inline(plugin_control)
+    _RECORD[cls] = jit_inline(plugin_record)
+    _SIGNALS[cls] = pl.signals
+    _STATE_SIZE[cls] = n
+    _TIMED.add(cls)
 
 
 def _kind(c) -> type:
@@ -516,20 +556,34 @@ def _kind(c) -> type:
 
 
 @overload(control, inline="always")
-def _control_impl(c, z, xm, r, dz):
-    fn = _CONTROL[_kind(c)]
+def _control_impl(c, t, z, xm, r, dz):
+    cls = _kind(c)
+    fn = _CONTROL[cls]
+    if cls in _TIMED:
 
-    def impl(c, z, xm, r, dz):
+        def timed(c, t, z, xm, r, dz):
+            return fn(c, t, z, xm, r, dz)
+
+        return timed
+
+    def impl(c, t, z, xm, r, dz):
         return fn(c, z, xm, r, dz)
 
     return impl
 
 
 @overload(record)
-def _record_impl(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
-    fn = _RECORD[_kind(c)]
+def _record_impl(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+    cls = _kind(c)
+    fn = _RECORD[cls]
+    if cls in _TIMED:
 
-    def impl(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+        def timed(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
+            fn(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
+
+        return timed
+
+    def impl(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
         fn(c, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col)
 
     return impl

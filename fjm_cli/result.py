@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -107,4 +108,6 @@ def controller_label(experiment: dict[str, Any]) -> str:
         return str(net)
     if kind == "model-neural":
         return f"model-{net}"
+    if kind == "plugin" and isinstance(c.get("module"), str):
+        return Path(c["module"]).stem
     return str(kind)

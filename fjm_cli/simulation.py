@@ -27,7 +27,9 @@ from fjm_cli.config import (
     ModelNeuralController,
     MultisineReference,
     NeuralController,
+    NoController,
     PDController,
+    PluginController,
     RBFConfig,
     SineReference,
     load_experiment,
@@ -109,7 +111,13 @@ def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, n
         return ctl.ExactCtl(_gains(c.gains), plant), np.zeros(0)
     if isinstance(c, PDController):
         return ctl.PDCtl(c.kp, c.kd, plant), np.zeros(0)
-    return ctl.NoCtl(), np.zeros(0)
+    if isinstance(c, PluginController):
+        from fjm_cli import plugin
+
+        return plugin.load(c.module).build(c.params, plant)
+    if isinstance(c, NoController):
+        return ctl.NoCtl(), np.zeros(0)
+    raise ExperimentError(f"controller.kind {c.kind!r}: no builder for this kind")  # never tau = 0
 
 
 def _reference(r: SineReference | MultisineReference) -> rf.Reference:
@@ -169,7 +177,9 @@ def build_chain_controller(
         J = links[chain.MOTOR_INERTIA]
         z0[:, -1] = [(ai.initial or 2.0 * Ji) if ai else Ji for Ji in J]
         return ctrl, z0.ravel()
-    return cc.NoChainCtl(n), np.zeros(0)
+    if isinstance(c, NoController):
+        return cc.NoChainCtl(n), np.zeros(0)
+    raise ExperimentError(f"controller.kind {c.kind!r} does not run on a chain")
 
 
 def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
@@ -288,6 +298,10 @@ def n_signals(exp: Experiment) -> int:
     from fjm_cli.closed_loop import N_COMMON
 
     most = max(len(s) for s in (ctl.NEURAL_SIGNALS, ctl.MODEL_NEURAL_SIGNALS))
+    if isinstance(exp.controller, PluginController):
+        from fjm_cli import plugin
+
+        most = max(most, len(plugin.load(exp.controller.module).signals))
     if exp.is_chain:
         return 1 + exp.n_joints * (N_CHAIN_SIGNALS + most)
     return N_COMMON + most

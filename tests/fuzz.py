@@ -281,7 +281,7 @@ class Case:
         for k in path.split("."):
             if isinstance(node, dict):
                 node = node.get(k)
-            elif isinstance(node, list) and k.isdigit() and int(k) < len(node):
+            elif isinstance(node, list) and k.isascii() and k.isdigit() and int(k) < len(node):
                 node = node[int(k)]
             else:
                 return None

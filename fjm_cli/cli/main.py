@@ -12,6 +12,7 @@ from fjm_cli import __version__
 from fjm_cli.cli.collect import collect
 from fjm_cli.cli.common import handle_sigterm
 from fjm_cli.cli.compare import compare
+from fjm_cli.cli.init import init_app
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
 from fjm_cli.cli.scenarios import scenarios
@@ -108,6 +109,7 @@ app.command()(tune)
 app.command()(plot)
 app.command()(validate)
 app.command()(collect)
+app.add_typer(init_app, name="init")
 
 
 if __name__ == "__main__":
