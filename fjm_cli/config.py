@@ -1061,7 +1061,7 @@ def _candidates(ann: Any) -> list[Any]:
         return _candidates(typing.get_args(ann)[0])
     if isinstance(ann, type) and issubclass(ann, BaseModel):
         return [ann]
-    if origin is list:
+    if origin in (list, dict):
         return [ann]
     if origin in (typing.Union, types.UnionType):
         return [c for a in typing.get_args(ann) for c in _candidates(a)]
@@ -1079,9 +1079,12 @@ def _resolve(ann: Any, node: Any) -> Schema:
     the node's kind (the first, default one without a kind), or a list."""
     cands = _candidates(ann)
     lists = [c for c in cands if typing.get_origin(c) is list]
-    models = [c for c in cands if c not in lists]
+    dicts = [c for c in cands if typing.get_origin(c) is dict]
+    models = [c for c in cands if c not in lists and c not in dicts]
     if lists and (isinstance(node, list) or not models):
         return ("list", typing.get_args(lists[0])[0])
+    if dicts and not models:  # a mapping of free keys (a plugin's params): any name
+        return ("dict", typing.get_args(dicts[0])[1])
     if not models:
         return None
     kind = node.get("kind") if isinstance(node, dict) else None
@@ -1098,6 +1101,10 @@ def _schema_at(path: list[str], data: Any) -> tuple[Schema, Any]:
     schema: Schema = Experiment
     node: Any = data
     for key in path:
+        if isinstance(schema, tuple) and schema[0] == "dict":
+            node = node.get(key) if isinstance(node, dict) else None
+            schema = _resolve(schema[1], node)
+            continue
         if isinstance(schema, tuple):
             if not (isinstance(node, list) and _is_index(key) and int(key) < len(node)):
                 return None, None
@@ -1115,6 +1122,8 @@ def _schema_at(path: list[str], data: Any) -> tuple[Schema, Any]:
 def is_int_field(path: list[str] | tuple[str, ...], data: dict[str, Any]) -> bool:
     """Whether the leaf at ``path`` is a whole number (order, nodes, record_every, seeds)."""
     parent, _ = _schema_at(list(path[:-1]), data)
+    if isinstance(parent, tuple) and parent[0] == "dict":
+        return False  # a plugin checks its own whole-number parameters
     if isinstance(parent, tuple):
         ann = parent[1]
     elif isinstance(parent, type) and path and path[-1] in parent.model_fields:
@@ -1140,6 +1149,8 @@ def _model_at(path: list[str], data: dict[str, Any]) -> type[BaseModel] | None:
 def valid_keys(prefix: list[str], data: dict[str, Any]) -> list[str]:
     """The fields of the section at ``prefix``, or the indices of the list there."""
     schema, node = _schema_at(prefix, data)
+    if isinstance(schema, tuple) and schema[0] == "dict":
+        return [str(k) for k in node] if isinstance(node, dict) else []
     if isinstance(schema, tuple):
         return [str(i) for i in range(len(node))] if isinstance(node, list) else []
     return list(schema.model_fields) if schema is not None else []
@@ -1177,6 +1188,8 @@ def set_path(data: dict[str, Any], keys: list[str], value: Any, source: str, tex
     """Set ``data[keys...] = value`` after checking the path against the schema."""
     for i, key in enumerate(keys):
         schema, node = _schema_at(keys[:i], data)
+        if isinstance(schema, tuple) and schema[0] == "dict":  # free keys; the model checks
+            continue
         if isinstance(schema, tuple):  # a list: the key must index an item
             where, prefix = ".".join(keys[: i + 1]), ".".join(keys[:i])
             items = len(node) if isinstance(node, list) else 0

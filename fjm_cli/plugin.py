@@ -293,10 +293,14 @@ def _function(path: Path, name: str, fn: Any, args: tuple[str, ...]) -> Any:
 def _numba_reason(err: BaseException, path: Path) -> tuple[int | None, str]:
     """The line in the plugin file and the first line of numba's message."""
     text = str(err)
-    lines = re.findall(r'File "([^"]+)", line (\d+)', text)
-    line = next((int(n) for f, n in reversed(lines) if Path(f) == path), None)
-    first = next((s.strip() for s in text.splitlines() if s.strip()), type(err).__name__)
-    first = re.sub(r"\x1b\[[0-9;]*m", "", first)
+    found = re.findall(r'File "([^"]+)", line (\d+)', text)
+    found += re.findall(r"at (\S+) \((\d+)\)", text)
+    line = next((int(n) for f, n in found if Path(f).name == path.name), None)
+    text = re.sub(r"\x1b\[[0-9;]*m", "", text)
+    skip = ("Failed in", "During:", "File ", "<source", "^", "No implementation", "- Of which")
+    lines_ = [s.strip() for s in text.splitlines() if s.strip()]
+    first = next((s for s in lines_ if not s.startswith(skip)), None)
+    first = first or (lines_[0] if lines_ else type(err).__name__)
     return line, first[:200]
 
 
@@ -342,7 +346,7 @@ def _check_compiled(pl: Plugin) -> None:
         tau = checker(p, plant, x, r, 0.0, w, dw_buf, out_buf)
     except NumbaError as err:
         line, first = _numba_reason(err, pl.path)
-        if "NRT" in str(err) or "reference count" in str(err).lower():
+        if "Only accept returning of array passed" in str(err) or "NRT" in str(err):
             first = "it allocates memory (np.zeros, lists, ...), which the loop cannot"
         raise PluginError(f"{_where(pl.path, line)}: numba cannot compile it: {first}") from None
     except Exception as err:
