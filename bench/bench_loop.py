@@ -176,6 +176,34 @@ def time_chains() -> list[dict]:
     return out
 
 
+def time_plugin(rounds: int = 5) -> dict:
+    """The motor PD as a plugin (examples/controllers/pd.py) against the built-in kind pd, the
+    paper's 300,000 steps, timed alternately in this process (target <= 1.1x)."""
+    import tempfile
+
+    import yaml
+
+    with tempfile.TemporaryDirectory() as d:
+        builtin = Path(d) / "pd.yaml"
+        plugin = Path(d) / "pd-plugin.yaml"
+        builtin.write_text(yaml.safe_dump({"controller": {"kind": "pd", "kp": 20.0, "kd": 2.0}}))
+        module = str(ROOT / "examples" / "controllers" / "pd.py")
+        plugin.write_text(
+            yaml.safe_dump({"controller": {"kind": "plugin", "module": module,
+                                           "params": {"kp": 20.0, "kd": 2.0}}})
+        )  # fmt: skip
+        tb, tp = [], []
+        for _ in range(rounds):
+            tb.append(best_time(str(builtin), [], 3)[0])
+            tp.append(best_time(str(plugin), [], 3)[0])
+    out = {"builtin_s": min(tb), "plugin_s": min(tp), "ratio": min(tp) / min(tb)}
+    print(
+        f"PD plugin {out['plugin_s']:.3f} s vs built-in pd {out['builtin_s']:.3f} s (best of "
+        f"{rounds} alternating rounds): {out['ratio']:.3f}x (target <= 1.1x)"
+    )
+    return out
+
+
 def time_first_runs() -> dict:
     """In fresh numba caches: the first ``fjm run configs/paper/cnn.yaml`` without and after
     ``python -m fjm_cli.warm`` (what ``make install`` runs), and the compile time of every
@@ -251,8 +279,10 @@ def main() -> None:
             f"vs {versus['itae_baseline']:.10f}"
         )
     chains = time_chains()
+    plugin = time_plugin()
     first = time_first_runs()
     report = {
+        "plugin_pd": plugin,
         "first_runs": first,
         "chain": chains,
         "versus_baseline": versus,

@@ -52,6 +52,7 @@ def workdir(tmp_path_factory) -> Path:
     """A folder with the project's configs and Makefile, as a user's checkout has them."""
     d = tmp_path_factory.mktemp("readme")
     shutil.copytree(ROOT / "configs", d / "configs")
+    shutil.copytree(ROOT / "examples", d / "examples")
     shutil.copy(ROOT / "Makefile", d / "Makefile")
     shutil.copy(ROOT / "pyproject.toml", d / "pyproject.toml")
     return d
