@@ -32,8 +32,11 @@ def batch_key(exp: Experiment) -> tuple | None:
         and unc.links is None
     )
     c = exp.controller
-    if not (nominal and isinstance(exp.plant, PlantConfig) and isinstance(c, NeuralController)):
+    from fjm_cli import kinds
+
+    if not (nominal and isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
+    assert isinstance(c, NeuralController)  # the one kind the batched loop transcribes
     r = exp.reference
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
     a = c.approximator

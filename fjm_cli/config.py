@@ -715,10 +715,13 @@ class Experiment(_Model):
                 if chain
                 else "reference: a list of references is for plant.kind chain"
             )
-        if chain and self.controller.kind in {"exact", "plugin"}:
+        from fjm_cli import kinds
+
+        if chain and kinds.get(self.controller.kind).build_chain is None:
+            on_chain = ", ".join(k for k, v in kinds.KINDS.items() if v.build_chain is not None)
             raise ValueError(
                 f"controller.kind {self.controller.kind} is not available for plant.kind chain "
-                "(plugins are single-link only for now; use neural, model-neural, pd or none)"
+                f"(plugins are single-link only for now; use {on_chain})"
             )
         unc = self.uncertainty
         sections = [("uncertainty.parameters", unc.parameters)]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -101,13 +100,7 @@ class SimResult:
 
 
 def controller_label(experiment: dict[str, Any]) -> str:
-    c = experiment.get("controller", {}) or {}
-    kind = c.get("kind", "neural")
-    net = (c.get("approximator") or {}).get("kind", "chebyshev")
-    if kind == "neural":
-        return str(net)
-    if kind == "model-neural":
-        return f"model-{net}"
-    if kind == "plugin" and isinstance(c.get("module"), str):
-        return Path(c["module"]).stem
-    return str(kind)
+    """The short name of the experiment's controller (``fjm_cli.kinds``)."""
+    from fjm_cli.kinds import label
+
+    return label(experiment)

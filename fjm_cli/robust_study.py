@@ -42,21 +42,19 @@ COLUMNS = (
 
 def _tasks(controller: Path, scenarios: list[Path]) -> list[tuple[str, str, list, list]]:
     """(group, case, overlays, overrides) of every run of one controller."""
+    from fjm_cli import kinds
     from fjm_cli.config import read_raw
 
     c = read_raw(controller).get("controller", {}) or {}
-    kind = c.get("kind", "neural")
+    kind = kinds.get(str(c.get("kind", "neural")))
     net = (c.get("approximator") or {}).get("kind", "chebyshev")
     out: list[tuple[str, str, list, list]] = []
     for sc in sorted(scenarios, key=lambda s: (s.stem != "nominal", s.stem)):
         out.append(("scenario", sc.stem, [sc], []))
     out.append(("scenario", "amplitude-1.0", [], ["reference.amplitude=1.0"]))
     gain_paths = [f"controller.gains.k{i}" for i in range(1, 5)]
-    if kind in {"neural", "model-neural", "exact"}:
-        second = {
-            "neural": "controller.adaptation.leakage",
-            "model-neural": "controller.adaptation.sigma",
-        }.get(kind)
+    if kind.grid:
+        second = kind.grid_second
         for g in GAINS:
             for lk in LEAKAGES if second else (None,):
                 sets = [f"{p}={g}" for p in gain_paths]
@@ -70,7 +68,7 @@ def _tasks(controller: Path, scenarios: list[Path]) -> list[tuple[str, str, list
                         sets,
                     )
                 )
-    if kind in {"neural", "model-neural"}:
+    if kind.sized:
         field = "order" if net == "chebyshev" else "nodes"
         for n in SIZES:
             out.append(("size", f"{field}={n}", [], [f"controller.approximator.{field}={n}"]))
@@ -96,7 +94,9 @@ def _run(task: tuple[str, str, str, list, list]) -> dict[str, Any]:
 
     controller, group, case, overlays, overrides = task
     exp = load_experiment(controller, overrides, overlays)
-    learns = group == "scenario" and exp.controller.kind == "model-neural"
+    from fjm_cli import kinds
+
+    learns = group == "scenario" and kinds.get(exp.controller.kind).residuals
     r = simulate(exp, record=learns)
     m = r.metrics
     row = {"controller": exp.name, "group": group, "case": case}

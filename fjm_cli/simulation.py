@@ -68,6 +68,11 @@ def _gains(g) -> Gains:
     return Gains(g.k1, g.k2, g.k3, g.k4)
 
 
+def neural_part_of(c: NeuralController, plant: PlantParams) -> tuple[ctl.NeuralCtl, np.ndarray]:
+    """The registry's builder of the paper's controller (it does not use the plant)."""
+    return neural_part(c)
+
+
 def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
     """The paper's controller (one joint) and its initial state."""
     net = _network(c.approximator)
@@ -85,39 +90,50 @@ def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
     return ctrl, z0
 
 
-def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, np.ndarray]:
-    """The controller part of an experiment (``fjm_cli.controllers``) and its initial state."""
-    c = exp.controller
-    if isinstance(c, NeuralController):
-        return neural_part(c)
-    if isinstance(c, ModelNeuralController):
-        net = _network(c.approximator)
-        nb = ap.n_basis(net)
-        D, J, k = plant.link_inertia, plant.motor_inertia, plant.stiffness
-        mgl = plant.mass * plant.gravity * plant.com_distance
-        ai = c.adaptive_inertia
-        g1, g2 = c.adaptation.gamma
-        ctrl = ctl.ModelNeuralCtl(
-            _gains(c.gains), k / D, mgl / D, k, J, net.kind, net.order, net.width, nb,
-            net.centers, np.asarray(c.input_scales, dtype=np.float64), g1, g2,
-            c.adaptation.sigma, c.filter_time, ai is not None, ai.gain if ai else 0.0,
-            ai.lower if ai else 0.0, ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS),
-            np.zeros(nb),
-        )  # fmt: skip
-        z0 = np.zeros(2 * nb + 4)
-        z0[-1] = (ai.initial or 2.0 * J) if ai else J
-        return ctrl, z0
-    if isinstance(c, ExactController):
-        return ctl.ExactCtl(_gains(c.gains), plant), np.zeros(0)
-    if isinstance(c, PDController):
-        return ctl.PDCtl(c.kp, c.kd, plant), np.zeros(0)
-    if isinstance(c, PluginController):
-        from fjm_cli import plugin
+def model_neural_part(c: ModelNeuralController, plant: PlantParams):
+    """The model-neural controller (one joint) and its initial state."""
+    net = _network(c.approximator)
+    nb = ap.n_basis(net)
+    D, J, k = plant.link_inertia, plant.motor_inertia, plant.stiffness
+    mgl = plant.mass * plant.gravity * plant.com_distance
+    ai = c.adaptive_inertia
+    g1, g2 = c.adaptation.gamma
+    ctrl = ctl.ModelNeuralCtl(
+        _gains(c.gains), k / D, mgl / D, k, J, net.kind, net.order, net.width, nb,
+        net.centers, np.asarray(c.input_scales, dtype=np.float64), g1, g2,
+        c.adaptation.sigma, c.filter_time, ai is not None, ai.gain if ai else 0.0,
+        ai.lower if ai else 0.0, ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS),
+        np.zeros(nb),
+    )  # fmt: skip
+    z0 = np.zeros(2 * nb + 4)
+    z0[-1] = (ai.initial or 2.0 * J) if ai else J
+    return ctrl, z0
 
-        return plugin.load(c.module).build(c.params, plant)
-    if isinstance(c, NoController):
-        return ctl.NoCtl(), np.zeros(0)
-    raise ExperimentError(f"controller.kind {c.kind!r}: no builder for this kind")  # never tau = 0
+
+def exact_part(c: ExactController, plant: PlantParams):
+    return ctl.ExactCtl(_gains(c.gains), plant), np.zeros(0)
+
+
+def pd_part(c: PDController, plant: PlantParams):
+    return ctl.PDCtl(c.kp, c.kd, plant), np.zeros(0)
+
+
+def plugin_part(c: PluginController, plant: PlantParams):
+    from fjm_cli import plugin
+
+    return plugin.load(c.module).build(c.params, plant)
+
+
+def none_part(c: NoController, plant: PlantParams):
+    return ctl.NoCtl(), np.zeros(0)
+
+
+def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, np.ndarray]:
+    """The controller part of an experiment (``fjm_cli.controllers``) and its initial state,
+    from the kind's builder in the registry (``fjm_cli.kinds``); never tau = 0 by default."""
+    from fjm_cli import kinds
+
+    return kinds.get(exp.controller.kind).build(exp.controller, plant)
 
 
 def _reference(r: SineReference | MultisineReference) -> rf.Reference:
@@ -136,50 +152,64 @@ def _per_joint_limit(value: float | list[float] | None, n: int) -> np.ndarray:
     return np.asarray(value if isinstance(value, list) else [value] * n, dtype=np.float64)
 
 
+def neural_chain_part(c: NeuralController, exp: Experiment, plant: chain.ChainParams):
+    base, z0 = neural_part(c)
+    n = exp.n_joints
+    return cc.NeuralChainCtl(base, n, np.zeros(ap.N_INPUTS)), np.tile(z0, n)
+
+
+def pd_chain_part(c: PDController, exp: Experiment, plant: chain.ChainParams):
+    n, links = exp.n_joints, plant.links
+    mu, beta = np.zeros((n, n)), np.zeros(n)
+    chain.coefficients(links, mu, beta)
+    ctrl = cc.PDChainCtl(
+        c.kp, c.kd, n, links, plant.gravity, mu, beta, np.zeros((4, n, 3)), np.zeros((n, 3)),
+        np.zeros(n),
+    )  # fmt: skip
+    return ctrl, np.zeros(0)
+
+
+def model_neural_chain_part(c: ModelNeuralController, exp: Experiment, plant: chain.ChainParams):
+    n, links = exp.n_joints, plant.links
+    net = _network(c.approximator)
+    nb = ap.n_basis(net)
+    M0, _, _ = chain.matrices(plant, np.zeros(n), np.zeros(n))
+    mu, beta = np.zeros((n, n)), np.zeros(n)
+    chain.coefficients(links, mu, beta)
+    work = chain.new_work(n)
+    work.links[:] = links
+    chain.coefficients(links, work.mu, work.beta)
+    ai = c.adaptive_inertia
+    g1, g2 = c.adaptation.gamma
+    ctrl = cc.ModelNeuralChainCtl(
+        _gains(c.gains), n, plant, work, np.ascontiguousarray(np.diag(M0)),
+        plant.gravity * beta, net.kind, net.order, net.width, nb, net.centers,
+        np.asarray(c.input_scales, dtype=np.float64), g1, g2, c.adaptation.sigma,
+        c.filter_time, ai is not None, ai.gain if ai else 0.0, ai.lower if ai else 0.0,
+        ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS), np.zeros((n, nb)), np.zeros(n),
+        np.zeros(4 * n), np.zeros((n, 18)),
+    )  # fmt: skip
+    z0 = np.zeros((n, 2 * nb + 4))
+    J = links[chain.MOTOR_INERTIA]
+    z0[:, -1] = [(ai.initial or 2.0 * Ji) if ai else Ji for Ji in J]
+    return ctrl, z0.ravel()
+
+
+def none_chain_part(c: NoController, exp: Experiment, plant: chain.ChainParams):
+    return cc.NoChainCtl(exp.n_joints), np.zeros(0)
+
+
 def build_chain_controller(
     exp: Experiment, plant: chain.ChainParams
 ) -> tuple[NamedTuple, np.ndarray]:
-    """The chain's controller part (``fjm_cli.chain_controllers``) and its initial state."""
-    c = exp.controller
-    n = exp.n_joints
-    links = plant.links
-    if isinstance(c, NeuralController):
-        base, z0 = neural_part(c)
-        return cc.NeuralChainCtl(base, n, np.zeros(ap.N_INPUTS)), np.tile(z0, n)
-    if isinstance(c, PDController):
-        mu, beta = np.zeros((n, n)), np.zeros(n)
-        chain.coefficients(links, mu, beta)
-        ctrl = cc.PDChainCtl(
-            c.kp, c.kd, n, links, plant.gravity, mu, beta, np.zeros((4, n, 3)), np.zeros((n, 3)),
-            np.zeros(n),
-        )  # fmt: skip
-        return ctrl, np.zeros(0)
-    if isinstance(c, ModelNeuralController):
-        net = _network(c.approximator)
-        nb = ap.n_basis(net)
-        M0, _, _ = chain.matrices(plant, np.zeros(n), np.zeros(n))
-        mu, beta = np.zeros((n, n)), np.zeros(n)
-        chain.coefficients(links, mu, beta)
-        work = chain.new_work(n)
-        work.links[:] = links
-        chain.coefficients(links, work.mu, work.beta)
-        ai = c.adaptive_inertia
-        g1, g2 = c.adaptation.gamma
-        ctrl = cc.ModelNeuralChainCtl(
-            _gains(c.gains), n, plant, work, np.ascontiguousarray(np.diag(M0)),
-            plant.gravity * beta, net.kind, net.order, net.width, nb, net.centers,
-            np.asarray(c.input_scales, dtype=np.float64), g1, g2, c.adaptation.sigma,
-            c.filter_time, ai is not None, ai.gain if ai else 0.0, ai.lower if ai else 0.0,
-            ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS), np.zeros((n, nb)), np.zeros(n),
-            np.zeros(4 * n), np.zeros((n, 18)),
-        )  # fmt: skip
-        z0 = np.zeros((n, 2 * nb + 4))
-        J = links[chain.MOTOR_INERTIA]
-        z0[:, -1] = [(ai.initial or 2.0 * Ji) if ai else Ji for Ji in J]
-        return ctrl, z0.ravel()
-    if isinstance(c, NoController):
-        return cc.NoChainCtl(n), np.zeros(0)
-    raise ExperimentError(f"controller.kind {c.kind!r} does not run on a chain")
+    """The chain's controller part (``fjm_cli.chain_controllers``) and its initial state,
+    from the kind's chain builder in the registry."""
+    from fjm_cli import kinds
+
+    kind = kinds.get(exp.controller.kind)
+    if kind.build_chain is None:
+        raise ExperimentError(f"controller.kind {kind.name!r} does not run on a chain")
+    return kind.build_chain(exp.controller, exp, plant)
 
 
 def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:

@@ -15,23 +15,30 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
-# one experiment per compiled specialisation of a loop (the network kind is a runtime switch)
-KINDS: dict[str, dict] = {
-    "single-link neural": {"controller": {"kind": "neural"}},
-    "single-link model-neural": {"controller": {"kind": "model-neural"}},
-    "single-link exact": {"controller": {"kind": "exact"}},
-    "single-link pd": {"controller": {"kind": "pd", "kp": 1.0, "kd": 0.1}},
-    "single-link none": {"controller": {"kind": "none"}},
-}
+# one experiment per compiled specialisation of a loop (the network kind is a runtime switch),
+# from the registry of kinds: every kind with a ``warm`` section, on each plant it runs on
 LINK = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1, "stiffness": 100.0,
         "motor_inertia": 0.5}  # fmt: skip
-for _kind, _extra in (
-    ("neural", {}), ("model-neural", {}), ("pd", {"kp": 1.0, "kd": 0.1}), ("none", {})
-):  # fmt: skip
-    KINDS[f"chain {_kind}"] = {
-        "plant": {"kind": "chain", "links": [LINK, LINK]},
-        "controller": {"kind": _kind, **_extra},
-    }
+
+
+def _kinds() -> dict[str, dict]:
+    from fjm_cli.kinds import KINDS as REGISTRY
+
+    out: dict[str, dict] = {}
+    for name, kind in REGISTRY.items():
+        if kind.warm is None:
+            continue
+        out[f"single-link {name}"] = {"controller": {"kind": name, **kind.warm}}
+    for name, kind in REGISTRY.items():
+        if kind.warm is not None and kind.build_chain is not None:
+            out[f"chain {name}"] = {
+                "plant": {"kind": "chain", "links": [LINK, LINK]},
+                "controller": {"kind": name, **kind.warm},
+            }
+    return out
+
+
+KINDS: dict[str, dict] = _kinds()
 BATCH = "batched loop (single-link neural)"
 
 
