@@ -17,26 +17,66 @@ from fjm_cli.uncertainty import param_terms
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
 
 
+# What the batched loop reads (``_params`` and ``batch_run``), by path prefix. A point is batched
+# only if every field it sets (every leaf that differs from the defaults of its kinds) is one
+# of these; anything else, including fields added to the experiment file later, runs scalar.
+BATCH_READS = (
+    "name", "description", "reported", "plant.kind", "plant.link_inertia",
+    "plant.motor_inertia", "plant.mass", "plant.com_distance", "plant.gravity",
+    "plant.stiffness", "plant.initial_state", "reference", "controller.kind",
+    "controller.gains", "controller.approximator", "controller.adaptation", "simulation.dt",
+    "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
+    "simulation.divergence_bound", "uncertainty.parameters",
+)  # fmt: skip
+
+
+def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_leaves(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d}
+
+
+def _defaults(exp: Experiment) -> dict[str, Any]:
+    """The leaves of the experiment with the same kinds and nothing else set."""
+    from fjm_cli.config import validate
+
+    d = exp.to_dict()
+    kinds = {
+        "plant": {"kind": d["plant"]["kind"]},
+        "controller": {"kind": d["controller"]["kind"]},
+    }
+    if isinstance(d["reference"], dict):
+        kinds["reference"] = {"kind": d["reference"]["kind"]}
+    a = d["controller"].get("approximator")
+    if isinstance(a, dict):
+        kinds["controller"]["approximator"] = {"kind": a["kind"]}
+    try:
+        return _leaves(validate(kinds).to_dict())
+    except ValueError:
+        return {}
+
+
+def _read_by_batch(path: str) -> bool:
+    return any(path == p or path.startswith(p + ".") for p in BATCH_READS)
+
+
 def batch_key(exp: Experiment) -> tuple | None:
-    """What a batch must share, or None when the batched loop does not cover ``exp`` (a chain,
-    another controller, any ``uncertainty:`` but time-varying parameters, whose kinds it
-    shares)."""
-    unc = exp.uncertainty
-    nominal = (
-        unc.disturbances.link is None
-        and unc.disturbances.motor is None
-        and unc.noise is None
-        and (
-            unc.actuator is None or (unc.actuator.max_torque, unc.actuator.max_rate) == (None,) * 2
-        )
-        and unc.links is None
-    )
-    c = exp.controller
+    """What a batch must share, or None when the batched loop does not cover ``exp``: another
+    plant or controller kind, or any field set that the batched loop does not read."""
     from fjm_cli import kinds
 
-    if not (nominal and isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
+    c = exp.controller
+    if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
     assert isinstance(c, NeuralController)  # the one kind the batched loop transcribes
+    default = _defaults(exp)
+    for path, value in _leaves(exp.to_dict()).items():
+        if not _read_by_batch(path) and (path not in default or default[path] != value):
+            return None
+    unc = exp.uncertainty
     r = exp.reference
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
     a = c.approximator

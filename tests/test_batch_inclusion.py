@@ -1,0 +1,114 @@
+"""The batched loop by inclusion (issue 19): a point is batched only if every field it sets is
+one the batched loop reads. Property: for random experiments across the fields of the
+experiment file, a sweep in batches (``--batch 4``) and with ``--batch 1`` (the scalar loop)
+give the same rows, through the command a user types."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import yaml
+from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from fjm_cli.batch import batch_key
+from fjm_cli.cli.main import app
+from fjm_cli.config import ExperimentError, validate
+
+runner = CliRunner()
+pos = st.floats(0.3, 3.0)
+small = st.floats(-0.2, 0.2)
+
+
+@st.composite
+def experiments(draw) -> dict:
+    """A short experiment with a random selection of fields set, batchable or not."""
+    exp: dict = {"simulation": {"dt": 1e-3, "duration": 0.3, "steady_state_from": 0.1}}
+    if draw(st.booleans()):
+        exp["plant"] = {
+            k: draw(st.floats(0.5, 2.0)) * v
+            for k, v in {"link_inertia": 1.35e-3, "mass": 0.2, "stiffness": 7.47}.items()
+            if draw(st.booleans())
+        }
+        if draw(st.booleans()):
+            exp["plant"]["initial_state"] = [draw(small), 0.0, draw(small), 0.0]
+    if draw(st.booleans()):
+        exp["reference"] = draw(
+            st.sampled_from([
+                {"kind": "sine", "amplitude": 0.3, "frequency": 2.0, "offset": 0.1},
+                {"kind": "multisine", "terms": [{"amplitude": 0.1, "frequency": 1.0},
+                                                {"amplitude": 0.05, "frequency": 3.0}]},
+            ])
+        )  # fmt: skip
+    c: dict = {"gains": {f"k{i}": draw(pos) for i in (2, 3, 4) if draw(st.booleans())}}
+    if draw(st.booleans()):
+        c["approximator"] = draw(
+            st.sampled_from([{"kind": "chebyshev", "order": 2}, {"kind": "rbf", "nodes": 3},
+                             {"kind": "chebyshev", "order": 4}])
+        )  # fmt: skip
+    if draw(st.booleans()):
+        c["adaptation"] = {"leakage": draw(st.floats(0.01, 0.5)), "eta": draw(st.floats(50, 200))}
+    exp["controller"] = c
+    unc: dict = {}
+    pick = draw(st.sets(st.sampled_from(["drift", "step", "disturbance", "noise", "actuator",
+                                         "random"]), max_size=2))  # fmt: skip
+    if "drift" in pick:
+        unc.setdefault("parameters", {})["stiffness"] = {
+            "drift": {"amplitude": draw(st.floats(0.0, 0.3)), "frequency": 2.0}
+        }
+    if "step" in pick:
+        unc.setdefault("parameters", {})["mass"] = {"steps": [{"time": 0.1, "change": 0.5}]}
+    if "disturbance" in pick:
+        unc["disturbances"] = {"link": {"sine": {"amplitude": 0.01, "frequency": 3.0}}}
+    if "noise" in pick:
+        unc["noise"] = {"std": [1e-4, 0.0, 1e-4, 0.0], "seed": 3}
+    if "actuator" in pick:
+        unc["actuator"] = {"max_torque": draw(st.floats(0.2, 1.0))}
+    if "random" in pick:
+        unc["disturbances"] = {"motor": {"random": {"std": 0.01, "seed": 1}}}
+    if unc:
+        exp["uncertainty"] = unc
+    return exp
+
+
+def rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "results.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@given(exp=experiments(), k1=st.lists(pos, min_size=2, max_size=3, unique=True))
+def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1) -> None:
+    try:
+        validate(exp)
+    except ExperimentError:
+        assume(False)
+    folder = tmp_path_factory.mktemp("inclusion")
+    src = folder / "e.yaml"
+    src.write_text(yaml.safe_dump(exp))
+    grid = "controller.gains.k1=" + ",".join(repr(v) for v in k1)
+    event("batched loop" if batch_key(validate(exp)) is not None else "scalar loop only")
+    for out, extra in (("batched", ["--batch", "4"]), ("scalar", ["--batch", "1"])):
+        r = runner.invoke(
+            app, ["sweep", str(src), "-p", grid, "--out", str(folder / out), "-j", "1", "-q",
+                  "--no-plots", *extra],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+    assert rows(folder / "batched") == rows(folder / "scalar")
+
+
+def test_inclusion_decides_what_is_batched() -> None:
+    assert batch_key(validate({})) is not None
+    assert batch_key(validate({"controller": {"adaptation": {"leakage": 0.2}}})) is not None
+    drift = {"stiffness": {"drift": {"amplitude": 0.1, "frequency": 1.0}}}
+    assert batch_key(validate({"uncertainty": {"parameters": drift}})) is not None
+    for unread in (
+        {"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}},
+        {"uncertainty": {"actuator": {"max_rate": 5.0}}},
+        {"uncertainty": {"disturbances": {"link": {"steps": [{"time": 1.0, "value": 0.1}]}}}},
+        {"controller": {"kind": "pd"}},
+        {"controller": {"kind": "model-neural"}},
+    ):
+        assert batch_key(validate(unread)) is None, unread
