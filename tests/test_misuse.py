@@ -15,10 +15,8 @@ from pathlib import Path
 import h5py
 import pytest
 import yaml
-from conftest import PAPER_CNN, short
+from conftest import PAPER_CNN, children, invoke, one_line, short, write
 from typer.testing import CliRunner
-
-from fjm_cli.cli.main import app
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,39 +24,9 @@ FJM = [sys.executable, "-m", "fjm_cli.cli.main"]
 TINY = short(PAPER_CNN, 0.5, dt=1e-3)
 
 
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def write(path: Path, data: dict | str) -> Path:
-    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
-    return path
-
-
-def one_line(r, code: int, *words: str) -> None:
-    """Exit ``code`` with one line of error that contains ``words``, and no traceback."""
-    assert r.exit_code == code, r.output
-    text = r.output.strip()
-    assert "Traceback" not in text and len(text.splitlines()) == 1, text
-    for w in words:
-        assert w in text, text
-
-
 def rows(folder: Path) -> list[dict[str, str]]:
     with open(folder / "results.csv", newline="") as fh:
         return list(csv.DictReader(fh))
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
 
 
 def alive(pid: int) -> bool:

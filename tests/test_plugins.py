@@ -11,29 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import invoke, one_line
 from scipy.linalg import expm
 from typer.testing import CliRunner
 
 from fjm_cli import simulate
-from fjm_cli.cli.main import app
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "controllers"
 SHORT = {"dt": 1e-3, "duration": 1.0, "steady_state_from": 0.5}
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def one_line(r, code: int, *words: str) -> None:
-    assert r.exit_code == code, r.output
-    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
-    text = r.output.strip()
-    assert "Traceback" not in text and len(text.splitlines()) == 1, text
-    for w in words:
-        assert w in text, text
 
 
 @pytest.fixture

@@ -13,37 +13,17 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
-from conftest import PAPER_CNN, short
+from conftest import PAPER_CNN, invoke, one_line, short, write
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_misuse import children
 from typer.testing import CliRunner
 
-from fjm_cli.cli.main import app
 from fjm_cli.config import dump_yaml, load_yaml
 
 runner = CliRunner()
 FJM = [sys.executable, "-m", "fjm_cli.cli.main"]
 TINY = short(PAPER_CNN, 0.2, dt=1e-3)
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def write(path: Path, data: dict | str) -> Path:
-    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
-    return path
-
-
-def one_line(r, code: int, *words: str) -> None:
-    """Exit ``code`` with one line of error that contains ``words``, and no traceback."""
-    assert r.exit_code == code, r.output
-    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
-    text = r.output.strip()
-    assert "Traceback" not in text and len(text.splitlines()) == 1, text
-    for w in words:
-        assert w in text, text
 
 
 @pytest.fixture
@@ -512,17 +492,9 @@ def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path
 
 
 def _children(pid: int) -> list[int]:
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    # the spawn start method also runs a resource tracker: the workers run fjm_cli's warm-up
+    """The pool's worker processes of ``pid`` (spawned ones; not its resource tracker)."""
     workers = []
-    for c in out:
+    for c in children(pid):
         try:
             cmd = Path(f"/proc/{c}/cmdline").read_bytes()
         except OSError:
