@@ -82,8 +82,9 @@ def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
     g1, g2, g3 = ad.gamma
     adapt = Adaptation(g1, g2, g3, ad.leakage, ad.eta, ad.alpha_min, floor)
     ctrl = ctl.NeuralCtl(
-        _gains(c.gains), adapt, net.kind, net.order, net.width, nb, net.centers,
-        np.zeros(nb), np.zeros((nb, ap.N_INPUTS)),
+        gains=_gains(c.gains), adapt=adapt, net_kind=net.kind, order=net.order,
+        width=net.width, nb=nb, centers=net.centers, phi=np.zeros(nb),
+        dphi=np.zeros((nb, ap.N_INPUTS)),
     )  # fmt: skip
     z0 = np.zeros(3 * nb + 1)
     z0[-1] = ad.alpha_init
@@ -99,11 +100,12 @@ def model_neural_part(c: ModelNeuralController, plant: PlantParams):
     ai = c.adaptive_inertia
     g1, g2 = c.adaptation.gamma
     ctrl = ctl.ModelNeuralCtl(
-        _gains(c.gains), k / D, mgl / D, k, J, net.kind, net.order, net.width, nb,
-        net.centers, np.asarray(c.input_scales, dtype=np.float64), g1, g2,
-        c.adaptation.sigma, c.filter_time, ai is not None, ai.gain if ai else 0.0,
-        ai.lower if ai else 0.0, ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS),
-        np.zeros(nb),
+        gains=_gains(c.gains), b0=k / D, c0=mgl / D, k0=k, J0=J, net_kind=net.kind,
+        order=net.order, width=net.width, nb=nb, centers=net.centers,
+        scales=np.asarray(c.input_scales, dtype=np.float64), gamma1=g1, gamma2=g2,
+        sigma=c.adaptation.sigma, tf=c.filter_time, adapt_J=ai is not None,
+        J_gain=ai.gain if ai else 0.0, J_min=ai.lower if ai else 0.0,
+        J_max=ai.upper if ai else 0.0, u=np.zeros(ap.N_INPUTS), phi=np.zeros(nb),
     )  # fmt: skip
     z0 = np.zeros(2 * nb + 4)
     z0[-1] = (ai.initial or 2.0 * J) if ai else J
@@ -155,7 +157,7 @@ def _per_joint_limit(value: float | list[float] | None, n: int) -> np.ndarray:
 def neural_chain_part(c: NeuralController, exp: Experiment, plant: chain.ChainParams):
     base, z0 = neural_part(c)
     n = exp.n_joints
-    return cc.NeuralChainCtl(base, n, np.zeros(ap.N_INPUTS)), np.tile(z0, n)
+    return cc.NeuralChainCtl(base=base, n=n, xj=np.zeros(ap.N_INPUTS)), np.tile(z0, n)
 
 
 def pd_chain_part(c: PDController, exp: Experiment, plant: chain.ChainParams):
@@ -163,8 +165,8 @@ def pd_chain_part(c: PDController, exp: Experiment, plant: chain.ChainParams):
     mu, beta = np.zeros((n, n)), np.zeros(n)
     chain.coefficients(links, mu, beta)
     ctrl = cc.PDChainCtl(
-        c.kp, c.kd, n, links, plant.gravity, mu, beta, np.zeros((4, n, 3)), np.zeros((n, 3)),
-        np.zeros(n),
+        kp=c.kp, kd=c.kd, n=n, links=links, gravity=plant.gravity, mu=mu, beta=beta,
+        jets=np.zeros((4, n, 3)), out=np.zeros((n, 3)), tau=np.zeros(n),
     )  # fmt: skip
     return ctrl, np.zeros(0)
 
@@ -182,12 +184,14 @@ def model_neural_chain_part(c: ModelNeuralController, exp: Experiment, plant: ch
     ai = c.adaptive_inertia
     g1, g2 = c.adaptation.gamma
     ctrl = cc.ModelNeuralChainCtl(
-        _gains(c.gains), n, plant, work, np.ascontiguousarray(np.diag(M0)),
-        plant.gravity * beta, net.kind, net.order, net.width, nb, net.centers,
-        np.asarray(c.input_scales, dtype=np.float64), g1, g2, c.adaptation.sigma,
-        c.filter_time, ai is not None, ai.gain if ai else 0.0, ai.lower if ai else 0.0,
-        ai.upper if ai else 0.0, np.zeros(ap.N_INPUTS), np.zeros((n, nb)), np.zeros(n),
-        np.zeros(4 * n), np.zeros((n, 18)),
+        gains=_gains(c.gains), n=n, nominal=plant, work=work,
+        D0=np.ascontiguousarray(np.diag(M0)), gb=plant.gravity * beta, net_kind=net.kind,
+        order=net.order, width=net.width, nb=nb, centers=net.centers,
+        scales=np.asarray(c.input_scales, dtype=np.float64), gamma1=g1, gamma2=g2,
+        sigma=c.adaptation.sigma, tf=c.filter_time, adapt_J=ai is not None,
+        J_gain=ai.gain if ai else 0.0, J_min=ai.lower if ai else 0.0,
+        J_max=ai.upper if ai else 0.0, u=np.zeros(ap.N_INPUTS), phi=np.zeros((n, nb)),
+        zero=np.zeros(n), a0=np.zeros(4 * n), law=np.zeros((n, 18)),
     )  # fmt: skip
     z0 = np.zeros((n, 2 * nb + 4))
     J = links[chain.MOTOR_INERTIA]
