@@ -192,7 +192,7 @@ def _load(path: Path, raw: bytes, digest: str) -> Plugin:
     sys.modules[module.__name__] = module  # numba and pickling look functions up by module
     try:
         exec(code, module.__dict__)
-    except Exception as err:
+    except (Exception, SystemExit) as err:  # a plugin's exit() must not end fjm
         line = _line_of(err, path)
         reason = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
         raise PluginError(f"{_where(path, line)}: running the file failed: {reason}") from None

@@ -326,8 +326,52 @@ class Case:
             return f"{path}=" + ",".join(value_text(rng) for _ in range(rng.randint(1, 3)))
         return rng.choice([path, f"{path}=", "=1,2", f"{path}=1,,2", f"{path}=[0,0,0,0]"])
 
+    def plugin_case(self) -> tuple[str, list[str]]:
+        """A controller plugin: the template or an example, mutated line by line."""
+        from fjm_cli.plugin import template
+
+        rng = self.rng
+        src = rng.choice(
+            [
+                template("fz"),
+                (ROOT / "examples/controllers/pd.py").read_text(),
+                (ROOT / "examples/controllers/feedback_linearization.py").read_text(),
+            ]
+        )
+        lines = src.splitlines()
+        for _ in range(rng.randint(0, 3)):
+            i = rng.randrange(len(lines))
+            op = rng.random()
+            if op < 0.3:
+                del lines[i]
+            elif op < 0.6:
+                lines[i] = lines[i].replace(
+                    rng.choice(["0", "1", "w", "x", "p", "dw", "out", "="]),
+                    rng.choice(["", "9", "[", "None", "'a'", "1e308"]),
+                    1,
+                )
+            else:
+                lines.insert(i, rng.choice(
+                    ["STATE_SIZE = 3", "STATE_SIZE = -1", "SIGNALS = 5", "PARAMS = []",
+                     "PARAMS = {'a': Param([1])}", "INITIAL_STATE = 'x'", "torque = 3",
+                     "import nonexistent_module", "raise SystemExit(7)", "def torque(p):",
+                     "    return np.zeros(2)", "    dw[5] = 1.0", "    out[9] = 1.0",
+                     "SIGNALS = (('bad name', 'x'),)", "x = 1/0"]))  # fmt: skip
+        (self.work / "fz.py").write_text("\n".join(lines) + "\n")
+        params = rng.choice([{}, {"kp": 40.0}, {"kp": "x"}, {"nope": 1}, {"kp": -5},
+                             {"lam": 5.0}, {"integral": 2}, []])  # fmt: skip
+        data = shortened(CONFIGS / "paper" / "cnn.yaml")
+        data["controller"] = {"kind": "plugin", "module": "fz.py", "params": params}
+        exp = self.experiment(data)
+        # mostly validate: it loads and checks the plugin; a run compiles a loop per source
+        cmd = "run" if rng.random() < 0.15 else "validate"
+        extra = ["--out", str(self.work / "run"), "--json"] if cmd == "run" else []
+        return cmd, [cmd, str(exp), *extra]
+
     def args(self) -> tuple[str, list[str]]:
         rng = self.rng
+        if rng.random() < 0.04:
+            return self.plugin_case()
         kind = rng.random()
         if kind < 0.35:  # a mutated experiment file
             data = mutate(rng, shortened(rng.choice(shipped())))
