@@ -173,6 +173,7 @@ BAD = {
         "leaves 1 of its 2 values unwritten", "",
     ),
     "raises": ("raise RuntimeError('boom')\n", "line 1", "boom"),
+    "exits": ("raise SystemExit(7)\n", "line 1", "SystemExit"),
 }  # fmt: skip
 
 
