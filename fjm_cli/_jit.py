@@ -21,8 +21,8 @@ from numba.core.errors import NumbaIRAssumptionWarning
 CORE_MODULES = (
     "_jit", "approximators", "batch_loop", "chain", "chain_controllers", "chain_loop",
     "closed_loop",
-    "controller", "controllers", "integrator", "metric_names", "metrics", "plant", "reference",
-    "uncertainty",
+    "controller", "controllers", "integrator", "metric_names", "metrics", "plant", "plugin",
+    "plugin_types", "reference", "uncertainty",
 )  # fmt: skip
 
 
