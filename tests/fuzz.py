@@ -38,7 +38,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 MAX_STEPS = 4_000  # per joint; longer mutants are validated, not run
-CASE_SECONDS = 60  # a case still running after this is a hang (a failure)
+CASE_SECONDS = 300  # a case still running after this is a hang (a failure); a compile is not
 
 
 class CaseTimeout(BaseException):
@@ -540,7 +540,7 @@ def _strict_json(text: str) -> bool:
     return True
 
 
-def run_fuzz(cases: int, seed: int, progress: bool = False) -> Summary:
+def run_fuzz(cases: int, seed: int, progress: bool = False, first: int = 0) -> Summary:
     """Run ``cases`` cases from ``seed``; return the totals."""
     import matplotlib
 
@@ -557,7 +557,7 @@ def run_fuzz(cases: int, seed: int, progress: bool = False) -> Summary:
     os.environ.setdefault("CI", "true")  # no progress bars
     try:
         os.chdir(top)
-        for n in range(cases):
+        for n in range(first, first + cases):
             rng = random.Random(f"{seed}-{n}")
             work = top / f"case-{n}"
             work.mkdir()
@@ -588,10 +588,14 @@ def run_fuzz(cases: int, seed: int, progress: bool = False) -> Summary:
                 sig = _signature(exc)
                 summary.tracebacks[sig] += 1
                 summary.examples.setdefault(sig, []).append(f"case {n}: {args!r}"[:400])
+                if progress:
+                    print(f"case {n}: {sig}: {args!r}"[:600], file=sys.stderr, flush=True)
             elif result.exit_code not in (0, 1, 2, 3, 4):
                 summary.bad_codes[result.exit_code] += 1
                 sig = f"exit {result.exit_code}"
                 summary.examples.setdefault(sig, []).append(f"case {n}: {args!r}"[:400])
+                if progress:
+                    print(f"case {n}: {sig}: {args!r}"[:600], file=sys.stderr, flush=True)
             if "--json" in args and result.exit_code in (0, 1, 3) and exc is None:
                 summary.json_checked += 1
                 if not _strict_json(result.stdout):
@@ -617,8 +621,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--start", type=int, default=0, help="the first case (to replay one)")
     a = ap.parse_args()
-    summary = run_fuzz(a.cases, a.seed, progress=True)
+    summary = run_fuzz(a.cases, a.seed, progress=True, first=a.start)
     print(summary.report())
     return 0 if summary.failures == 0 else 1
 
