@@ -14,10 +14,26 @@ from fjm_cli import __version__
 
 @functools.cache
 def git_describe() -> str | None:
+    """``git describe`` of fjm's own source checkout, or None when fjm is installed from a
+    wheel or sits inside someone else's repository (a venv in a user's project must not
+    record the user's commit as fjm's)."""
+    root = Path(__file__).resolve().parent.parent
     try:
+        own = 'name = "fjm-cli"' in (root / "pyproject.toml").read_text()
+    except OSError:
+        own = False
+    if not own:
+        return None
+    try:
+        top = subprocess.run(
+            ["git", "rev-parse", "--show-toplevel"], cwd=root, capture_output=True, text=True,
+            timeout=5,
+        )  # fmt: skip
+        if top.returncode != 0 or Path(top.stdout.strip()).resolve() != root:
+            return None
         out = subprocess.run(
             ["git", "describe", "--always", "--dirty", "--tags"],
-            cwd=Path(__file__).resolve().parent,
+            cwd=root,
             capture_output=True,
             text=True,
             timeout=5,

@@ -502,3 +502,34 @@ def _children(pid: int) -> list[int]:
         if b"spawn_main" in cmd:
             workers.append(c)
     return workers
+
+
+def test_brackets_in_messages_are_printed_as_they_are(tmp_path: Path) -> None:
+    """rich markup never eats text: a path with [tune] in it is printed whole."""
+    one_line(invoke("collect", tmp_path / "runs[tune]"), 2, "runs[tune]: no such folder")
+    one_line(invoke("run", tmp_path / "[bold]x.yaml"), 2, "[bold]x.yaml")
+
+
+def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None:
+    """fjm's package inside a user's git repository (a venv in their project) records no
+    git_describe; in fjm's own checkout it records fjm's."""
+    import shutil
+
+    from fjm_cli import provenance
+
+    repo = tmp_path / "user-project"
+    shutil.copytree(
+        Path(provenance.__file__).parent, repo / "lib" / "fjm_cli",
+        ignore=shutil.ignore_patterns("__pycache__", "configs"),
+    )  # fmt: skip
+    (repo / "lib" / "pyproject.toml").write_text('[project]\nname = "their-app"\n')
+    git = ["git", "-c", "user.name=u", "-c", "user.email=u@x"]
+    subprocess.run([*git, "init", "-q", str(repo)], check=True)
+    subprocess.run([*git, "-C", str(repo), "add", "-A"], check=True)
+    subprocess.run([*git, "-C", str(repo), "commit", "-qm", "theirs"], check=True)
+    code = "from fjm_cli.provenance import git_describe; print(repr(git_describe()))"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(repo / "lib")},
+        capture_output=True, text=True, check=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.stdout.strip() == "None", out.stdout

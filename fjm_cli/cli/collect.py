@@ -6,9 +6,15 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 
-from fjm_cli.cli.common import EXIT_OK, err_console, fail, invalid_input_exits, out_console
+from fjm_cli.cli.common import (
+    EXIT_OK,
+    err_console,
+    fail,
+    invalid_input_exits,
+    labelled,
+    out_console,
+)
 
 
 def check_table_target(out: Path, force: bool, ours) -> None:
@@ -62,7 +68,7 @@ def collect(
             raise fail(f"{f}: not a folder (collect searches folders)")
 
     def warn(text: str) -> None:
-        err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
+        err_console.print(labelled("warning:", "yellow", text), highlight=False)
 
     with invalid_input_exits():
         rows = collect(folders, warn)

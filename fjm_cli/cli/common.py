@@ -14,14 +14,23 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
 from fjm_cli.atomic import OutputDirError
 from fjm_cli.config import ExperimentError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
 
-out_console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
+# No markup: messages hold paths, field lists and install hints with brackets ("[tune]"),
+# which rich would take as markup and drop. Colour goes through ``labelled`` instead.
+out_console = Console(markup=False)
+err_console = Console(stderr=True, soft_wrap=True, markup=False)
+
+
+def labelled(label: str, style: str, message: str) -> Text:
+    """``label`` in ``style``, then ``message`` as it is (never read as markup)."""
+    return Text.assemble((label, style), " ", message)
+
 
 SetOption = Annotated[
     list[str] | None,
@@ -75,7 +84,7 @@ FormatOption = Annotated[
 
 
 def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(labelled("error:", "bold red", message), highlight=False, soft_wrap=True)
     return typer.Exit(code)
 
 
@@ -156,9 +165,10 @@ def checked_jobs(jobs: int | None, executor: str = "local") -> int | None:
     cores = os.cpu_count() or 1
     if jobs is not None and jobs > cores and executor == "local":
         err_console.print(
-            f"[yellow]warning:[/] --jobs {jobs} is more than the {cores} cores; using {cores}",
+            labelled("warning:", "yellow", f"--jobs {jobs} is more than the {cores} cores; "
+                     f"using {cores}"),
             highlight=False,
-        )
+        )  # fmt: skip
         return cores
     return jobs
 

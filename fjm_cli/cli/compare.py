@@ -23,6 +23,7 @@ from fjm_cli.cli.common import (
     err_console,
     fail,
     invalid_input_exits,
+    labelled,
     out_console,
     print_json,
 )
@@ -117,7 +118,7 @@ def compare(
     if gate_metrics:
         if not ok:
             for r in reasons:
-                err_console.print(f"[bold red]gate failed:[/] {r}", highlight=False)
+                err_console.print(labelled("gate failed:", "bold red", r), highlight=False)
             raise typer.Exit(EXIT_GATE)
         if not quiet and not json_:
             out_console.print(
