@@ -8,10 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+import matplotlib.pyplot as plt  # the backend is the caller's: the CLI chooses Agg for itself
 import numpy as np
 
 from fjm_cli.atomic import atomic_path

@@ -533,3 +533,14 @@ def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None
         capture_output=True, text=True, check=True, cwd=tmp_path,
     )  # fmt: skip
     assert out.stdout.strip() == "None", out.stdout
+
+
+def test_importing_the_figures_keeps_the_callers_backend() -> None:
+    """A notebook's inline backend stays on after fjm's figures are imported (issue 22)."""
+    code = (
+        "import matplotlib; matplotlib.use('svg'); import fjm_cli.plotting, fjm_cli.sweep_plots;"
+        " print(matplotlib.get_backend())"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "svg", out.stderr

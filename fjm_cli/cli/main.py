@@ -98,6 +98,9 @@ def main(
     ),
 ) -> None:
     """fjm: experiment runner for flexible-joint manipulator control."""
+    import os
+
+    os.environ.setdefault("MPLBACKEND", "Agg")  # files, never a window (the API leaves it be)
     handle_sigterm()
 
 
