@@ -544,3 +544,17 @@ def test_importing_the_figures_keeps_the_callers_backend() -> None:
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == "svg", out.stderr
+
+
+def test_list_shows_every_shipped_name_with_its_description() -> None:
+    from fjm_cli.config import shipped
+
+    r = invoke("list")
+    assert r.exit_code == 0
+    names = [line.split()[0] for line in r.output.splitlines()]
+    assert names == shipped()
+    assert "Chebyshev" in next(
+        line for line in r.output.splitlines() if line.startswith("paper/cnn")
+    )
+    doc = json.loads(invoke("list", "scenarios", "--json").output)
+    assert doc["shipped"] and all(x["name"].startswith("scenarios/") for x in doc["shipped"])

@@ -13,6 +13,7 @@ from fjm_cli.cli.collect import collect
 from fjm_cli.cli.common import handle_sigterm
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.init import init_app
+from fjm_cli.cli.listing import list_
 from fjm_cli.cli.plot import plot
 from fjm_cli.cli.run import run
 from fjm_cli.cli.scenarios import scenarios
@@ -112,6 +113,7 @@ app.command()(tune)
 app.command()(plot)
 app.command()(validate)
 app.command()(collect)
+app.command("list")(list_)
 app.add_typer(init_app, name="init")
 
 

@@ -27,7 +27,12 @@ from fjm_cli.cli.common import (
 
 def run(
     experiment: Annotated[
-        Path, typer.Argument(help="Experiment file (YAML).", metavar="EXPERIMENT")
+        Path,
+        typer.Argument(
+            help="Experiment file (YAML), or a shipped name such as paper/cnn (fjm list shows "
+            "them; a local file of that name is used first).",
+            metavar="EXPERIMENT",
+        ),
     ],
     set_: SetOption = None,
     overlay: OverlayOption = None,
