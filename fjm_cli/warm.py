@@ -65,15 +65,59 @@ def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
         return dict(pool.map(compile_kind, names))
 
 
-def main() -> None:
+def short_name(name: str) -> str:
+    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batch ->
+    ``batched``: the names ``fjm warm`` takes."""
+    if name == BATCH:
+        return "batched"
+    plant, _, kind = name.partition(" ")
+    return kind if plant == "single-link" else f"chain-{kind}"
+
+
+def select(wanted: list[str]) -> list[str]:
+    """The kinds named by ``wanted`` (short names); all for none. A ValueError names an
+    unknown one and lists the known."""
+    every = [*KINDS, BATCH]
+    if not wanted:
+        return every
+    by_short = {short_name(n): n for n in every}
+    bad = [w for w in wanted if w not in by_short]
+    if bad:
+        raise ValueError(f"unknown kind {bad[0]!r}; choose from {', '.join(by_short)}")
+    return [by_short[w] for w in dict.fromkeys(wanted)]
+
+
+def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
     from fjm_cli import _jit  # (only its cache folder: warm defines no compiled function)
 
-    jobs = min(2, os.cpu_count() or 1)
-    print(f"fjm: compiling every kind into {_jit.cache_dir()} ({jobs} at a time)", flush=True)
+    jobs = min(jobs, os.cpu_count() or 1)
+    what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
+    out(f"fjm: compiling {what} into {_jit.cache_dir()} ({jobs} at a time)")
     t0 = time.perf_counter()
-    for name, s in warm(jobs).items():
-        print(f"  {name}: {s:.1f} s")
-    print(f"fjm: compiled in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
+    times = warm(jobs, names)
+    for name, s in times.items():
+        out(f"  {short_name(name)}: {s:.1f} s")
+    out(f"fjm: compiled in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
+    return times
+
+
+def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m fjm_cli.warm",
+        description="Compile fjm's loops into numba's cache, so that no first run waits for the "
+        "compiler (the same as fjm warm).",
+    )
+    ap.add_argument(
+        "kinds", nargs="*", help="short names, e.g. neural chain-pd batched; all if none"
+    )
+    a = ap.parse_args()
+    try:
+        names = select(a.kinds)
+    except ValueError as err:
+        ap.error(str(err))
+    run(names, out=lambda text: print(text, flush=True))
 
 
 if __name__ == "__main__":

@@ -558,3 +558,14 @@ def test_list_shows_every_shipped_name_with_its_description() -> None:
     )
     doc = json.loads(invoke("list", "scenarios", "--json").output)
     assert doc["shipped"] and all(x["name"].startswith("scenarios/") for x in doc["shipped"])
+
+
+def test_warm_is_a_command_and_its_help_compiles_nothing(tmp_path: Path) -> None:
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-m", "fjm_cli.warm", "--help"], env=env,
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0 and "kinds" in out.stdout
+    assert not (tmp_path / "cache").exists()  # nothing compiled
+    one_line(invoke("warm", "bogus"), 2, "unknown kind 'bogus'", "chain-neural")
+    r = invoke("warm", "none")
+    assert r.exit_code == 0 and "none:" in r.output

@@ -20,6 +20,7 @@ from fjm_cli.cli.scenarios import scenarios
 from fjm_cli.cli.sweep import sweep
 from fjm_cli.cli.tune import tune
 from fjm_cli.cli.validate import validate
+from fjm_cli.cli.warm import warm
 
 
 def _click_errors() -> tuple[tuple[type, ...], tuple[type, ...]]:
@@ -114,6 +115,7 @@ app.command()(plot)
 app.command()(validate)
 app.command()(collect)
 app.command("list")(list_)
+app.command()(warm)
 app.add_typer(init_app, name="init")
 
 
