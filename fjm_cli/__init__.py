@@ -18,6 +18,10 @@ if TYPE_CHECKING:
     from fjm_cli.simulation import simulate
 
 
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
+
 def __getattr__(name: str) -> Any:  # lazy: `import fjm_cli` loads neither numba nor pydantic
     if name == "simulate":
         from fjm_cli.simulation import simulate

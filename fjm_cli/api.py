@@ -38,13 +38,21 @@ def compare(
     return pd.DataFrame(body, columns=header).set_index("experiment")
 
 
-def sweep(experiment: str | Path, params: list[str], out: str | Path, **options: Any):
-    """``fjm sweep`` from Python (the options of ``fjm_cli.sweep.run_sweep``: jobs, random,
-    seed, overrides, overlays, ...): runs or continues the sweep into ``out`` and returns
-    results.csv as a DataFrame indexed by point."""
+def sweep(
+    experiment: str | Path,
+    params: list[str],
+    out: str | Path,
+    sets: list[str] | None = None,
+    **options: Any,
+):
+    """``fjm sweep`` from Python (``sets`` is ``--set``; the other options are those of
+    ``fjm_cli.sweep.run_sweep``: jobs, random, seed, overlays, ...): runs or continues the
+    sweep into ``out`` and returns results.csv as a DataFrame indexed by point."""
     import pandas as pd
 
     from fjm_cli.sweep import run_sweep
 
+    if sets:
+        options["overrides"] = [*options.get("overrides", []), *sets]
     folder, _ = run_sweep(experiment, params, Path(out), **options)
     return pd.read_csv(folder.results, index_col="point")

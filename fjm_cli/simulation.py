@@ -43,12 +43,23 @@ ProgressFn = Callable[[int, int], None]  # (steps done, steps total)
 CHUNK_STEPS = 25_000
 
 
-def as_experiment(experiment: Experiment | dict[str, Any] | str | Path) -> Experiment:
-    if isinstance(experiment, Experiment):
-        return experiment
-    if isinstance(experiment, dict):
-        return validate(experiment)
-    return load_experiment(experiment)
+def as_experiment(
+    experiment: Experiment | dict[str, Any] | str | Path,
+    sets: list[str] | None = None,
+    overlays: list[str | Path] | None = None,
+) -> Experiment:
+    """An Experiment from a file, a shipped name (``paper/cnn``), a dict or an Experiment,
+    with ``--overlay`` files and ``--set`` overrides applied as the CLI applies them."""
+    from fjm_cli.config import apply_overrides, deep_merge, read_raw
+
+    if isinstance(experiment, str | Path):
+        return load_experiment(experiment, sets or [], overlays)
+    if not (sets or overlays):
+        return experiment if isinstance(experiment, Experiment) else validate(experiment)
+    data = experiment.to_dict() if isinstance(experiment, Experiment) else dict(experiment)
+    for ov in overlays or []:
+        data = deep_merge(data, read_raw(ov, "overlay"))
+    return validate(apply_overrides(data, sets or [], "<experiment>"))
 
 
 def _network(a: ChebyshevConfig | RBFConfig) -> ap.Network:
@@ -397,14 +408,19 @@ def simulate(
     progress: ProgressFn | None = None,
     record: bool = True,
     sink: RowSink | None = None,
+    *,
+    sets: list[str] | None = None,
+    overlays: list[str | Path] | None = None,
 ) -> SimResult:
-    """Run one closed loop (fixed-step RK4, compiled) and return its result.
+    """Run one closed loop (fixed-step RK4, compiled) and return its result. ``sets`` and
+    ``overlays`` are the CLI's ``--set PATH=VALUE`` and ``--overlay FILE``:
+    ``simulate("paper/cnn", sets=["controller.gains.k1=2.0"])``.
 
     With ``record=False`` only the first and last samples are kept (sweeps): the metrics, which
     are accumulated over every step, are the same. With a ``sink`` the recorded rows go to it
     chunk by chunk (memory bounded whatever the duration) and the result holds no signals.
     """
-    exp = as_experiment(experiment)
+    exp = as_experiment(experiment, sets, overlays)
     check_memory(exp, trace_in_memory=sink is None and record)
     loop = build(exp, held=False)
     stream = unc.HeldStream(exp) if unc.has_held_signals(exp) else None

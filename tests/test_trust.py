@@ -569,3 +569,19 @@ def test_warm_is_a_command_and_its_help_compiles_nothing(tmp_path: Path) -> None
     one_line(invoke("warm", "bogus"), 2, "unknown kind 'bogus'", "chain-neural")
     r = invoke("warm", "none")
     assert r.exit_code == 0 and "none:" in r.output
+
+
+def test_the_api_takes_sets_and_overlays_like_the_cli(tmp_path: Path) -> None:
+    """simulate(..., sets=[...]) is --set (a shipped name, a file or a dict), the same run."""
+    import fjm_cli
+
+    sets = ["simulation.duration=0.5", "simulation.steady_state_from=0.2", "simulation.dt=1e-3",
+            "controller.gains.k1=2.0"]  # fmt: skip
+    by_name = fjm_cli.simulate("paper/cnn", sets=sets, record=False)
+    by_dict = fjm_cli.simulate(dict(PAPER_CNN), sets=sets, record=False)
+    out = tmp_path / "r"
+    r = invoke("run", "paper/cnn", *[x for s in sets for x in ("--set", s)], "--out", out, "-q")
+    assert r.exit_code == 0
+    cli = json.loads((out / "metrics.json").read_text())
+    assert by_name.metrics["itae"] == by_dict.metrics["itae"] == cli["itae"]
+    assert set(dir(fjm_cli)) >= {"simulate", "compare", "sweep"}
