@@ -128,7 +128,7 @@ def is_fjm_folder(path: Path) -> bool:
 
 
 LOCK_NAME = ".fjm-lock"
-# what fjm wrote into folders whose manifest predates its file list (fjm < 0.9)
+# what fjm wrote into folders whose manifest predates its file list (written before 2026-12)
 _LEGACY = re.compile(
     r"^(trace\.h5|metrics\.json|config\.yaml|comparison(_joints)?\.(csv|md)|runs|traces|"
     r"summary\.(csv|md)|results\.csv|sweep\.yaml|tune\.yaml|study\.db|best\.yaml|"

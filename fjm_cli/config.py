@@ -719,9 +719,12 @@ class Experiment(_Model):
 
         if chain and kinds.get(self.controller.kind).build_chain is None:
             on_chain = ", ".join(k for k, v in kinds.KINDS.items() if v.build_chain is not None)
+            why = (
+                "plugins are single-link only for now; " if self.controller.kind == "plugin" else ""
+            )
             raise ValueError(
                 f"controller.kind {self.controller.kind} is not available for plant.kind chain "
-                f"(plugins are single-link only for now; use {on_chain})"
+                f"({why}use {on_chain})"
             )
         unc = self.uncertainty
         sections = [("uncertainty.parameters", unc.parameters)]
