@@ -256,3 +256,27 @@ def metrics_table(metrics: dict[str, Any], title: str) -> Table:
         unit = METRIC_UNITS.get(k, "s" if k in {"t_end", "diverged_at"} else "")
         t.add_row(k, fmt(v), *joints, unit)
     return t
+
+
+def required(name: str, *args: str, command: str | None = None):
+    """Refuse a missing positional argument with one line: typer < 0.2x with click >= 8.2
+    lets one through as None."""
+    import functools
+
+    def deco(fn):
+        @functools.wraps(fn)
+        def wrapper(**kwargs):
+            for arg in (name, *args):
+                if kwargs.get(arg) in (None, [], ()):
+                    cmd = command or fn.__name__.rstrip("_")
+                    typer.echo(
+                        f"error: fjm {cmd}: Missing argument '{arg.upper()}'. "
+                        f"(see fjm {cmd} --help)",
+                        err=True,
+                    )
+                    raise typer.Exit(2)
+            return fn(**kwargs)
+
+        return wrapper
+
+    return deco

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from fjm_cli.cli.common import EXIT_OK, fail, invalid_input_exits, out_console
+from fjm_cli.cli.common import EXIT_OK, fail, invalid_input_exits, out_console, required
 
 init_app = typer.Typer(
     help="Write starting points: `fjm init controller NAME` writes NAME.py, a controller "
@@ -18,6 +18,7 @@ init_app = typer.Typer(
 
 
 @init_app.command("controller")
+@required("name", command="init controller")
 def controller(
     name: Annotated[str, typer.Argument(help="The plugin's name: NAME.py is written.")],
     folder: Annotated[

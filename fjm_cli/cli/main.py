@@ -10,7 +10,7 @@ from typer.core import TyperGroup
 
 from fjm_cli import __version__
 from fjm_cli.cli.collect import collect
-from fjm_cli.cli.common import handle_sigterm
+from fjm_cli.cli.common import handle_sigterm, required
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.init import init_app
 from fjm_cli.cli.listing import list_
@@ -106,14 +106,14 @@ def main(
     handle_sigterm()
 
 
-app.command()(run)
-app.command()(compare)
-app.command()(sweep)
-app.command()(scenarios)
-app.command()(tune)
-app.command()(plot)
-app.command()(validate)
-app.command()(collect)
+app.command()(required("experiment")(run))
+app.command()(required("experiments")(compare))
+app.command()(required("experiment")(sweep))
+app.command()(required("controllers")(scenarios))
+app.command()(required("experiment")(tune))
+app.command()(required("path")(plot))
+app.command()(required("experiment")(validate))
+app.command()(required("folders")(collect))
 app.command("list")(list_)
 app.command()(warm)
 app.add_typer(init_app, name="init")
