@@ -94,7 +94,7 @@ def write_text(target: str | Path, text: str) -> None:
         os.fsync(fh.fileno())
 
 
-def json_safe(doc: Any, where: str = "") -> tuple[Any, list[str]]:
+def json_safe(doc: Any) -> tuple[Any, list[str]]:
     """``doc`` with every non-finite float replaced by None, and the paths replaced: JSON has
     no Infinity or NaN."""
     import math
@@ -111,7 +111,7 @@ def json_safe(doc: Any, where: str = "") -> tuple[Any, list[str]]:
             return [walk(v, f"{path}[{i}]") for i, v in enumerate(x)]
         return x
 
-    return walk(doc, where), bad
+    return walk(doc, ""), bad
 
 
 def json_text(doc: dict[str, Any]) -> str:

@@ -67,13 +67,6 @@ class Param:
         return isinstance(self.default, int) and not isinstance(self.default, bool)
 
 
-class PluginCtl(NamedTuple):
-    """The shape of every plugin's controller part (each plugin gets its own class of it)."""
-
-    p: Any  # the plugin's parameters (its own NamedTuple class)
-    plant: Any  # PlantParams: the nominal plant
-
-
 @dataclass(frozen=True)
 class Plugin:
     path: Path
@@ -87,10 +80,6 @@ class Plugin:
     signal_fn: Any
     params_cls: type
     ctl_cls: type
-
-    @property
-    def label(self) -> str:
-        return self.path.stem
 
     def param_values(self, given: dict[str, Any], where: str = "controller.params") -> dict:
         """The parameters with defaults filled in; unknown names, wrong types and values out
@@ -145,10 +134,6 @@ def source_of(path: Path) -> bytes:
     if len(raw) > MAX_SOURCE_BYTES:
         raise PluginError(f"{path}: more than {MAX_SOURCE_BYTES} bytes; not a plugin")
     return raw
-
-
-def sha256_of(path: str | Path) -> str:
-    return hashlib.sha256(source_of(Path(path))).hexdigest()
 
 
 def load(path: str | Path) -> Plugin:
@@ -231,6 +216,7 @@ def _load(path: Path, raw: bytes, digest: str) -> Plugin:
 
     fields = [(k, int if spec.integer else float) for k, spec in params.items()]
     params_cls = plugin_types.make(f"PluginParams_{tag}", fields)
+    # the loop's part: (p, plant) = the parameters (params_cls) and the nominal PlantParams
     ctl_cls = plugin_types.make(f"Plugin_{tag}", [("p", Any), ("plant", Any)])
     plugin = Plugin(
         path, digest, params, n, signals, init, fns["torque"], fns["state_rate"], fns["signals"],

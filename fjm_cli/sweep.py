@@ -240,10 +240,6 @@ def _whole_numbers(p: Param, base: dict[str, Any]) -> Param:
     return Param(p.label, p.paths, values=tuple(values))
 
 
-def is_int_param(p: Param, base: dict[str, Any]) -> bool:
-    return any(is_int_field(keys, base) for keys in p.paths)
-
-
 class Points:
     """The points of a spec, by index, without expanding the grid: the product of the grids
     (the last parameter fastest), or ``random`` draws (uniform in each range, uniform choice in
@@ -679,12 +675,10 @@ class RestartingPool:
     def __init__(self, jobs: int) -> None:
         self.jobs = jobs
         self.pool: ProcessPoolExecutor | None = None
-        self.restarts = 0
 
     def _fresh(self) -> ProcessPoolExecutor:
         if self.pool is not None:
             self.pool.shutdown(wait=False, cancel_futures=True)
-            self.restarts += 1
         self.pool = ProcessPoolExecutor(
             max_workers=self.jobs,
             mp_context=get_context("spawn"),
