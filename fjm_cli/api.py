@@ -22,9 +22,9 @@ def compare(
     indexed by experiment name. Nothing is written."""
     import pandas as pd
 
-    from fjm_cli.config import load_experiment, validate
-    from fjm_cli.runs import check_comparable, rows_of, table
-    from fjm_cli.simulation import simulate
+    from fjm_cli.build.simulation import simulate
+    from fjm_cli.io.config import load_experiment, validate
+    from fjm_cli.studies.runs import check_comparable, rows_of, table
 
     exps = []
     for e in experiments:
@@ -46,11 +46,11 @@ def sweep(
     **options: Any,
 ):
     """``fjm sweep`` from Python (``sets`` is ``--set``; the other options are those of
-    ``fjm_cli.sweep.run_sweep``: jobs, random, seed, overlays, ...): runs or continues the
+    ``fjm_cli.studies.sweep.run_sweep``: jobs, random, seed, overlays, ...): runs or continues the
     sweep into ``out`` and returns results.csv as a DataFrame indexed by point."""
     import pandas as pd
 
-    from fjm_cli.sweep import run_sweep
+    from fjm_cli.studies.sweep import run_sweep
 
     if sets:
         options["overrides"] = [*options.get("overrides", []), *sets]

@@ -197,7 +197,7 @@ def corrupt_text(rng: random.Random, text: str) -> str:
 
 def steps_of(data: Any) -> float:
     """The run's steps times joints if it validates, else 0 (the command refuses it)."""
-    from fjm_cli.config import ExperimentError, validate
+    from fjm_cli.io.config import ExperimentError, validate
 
     try:
         exp = validate(data, "fuzz")
@@ -238,7 +238,7 @@ class Case:
         return self.rng.choice(choices)
 
     def set_args(self, data: dict[str, Any]) -> list[str]:
-        from fjm_cli.config import _all_paths
+        from fjm_cli.io.config import _all_paths
 
         out = []
         try:
@@ -328,7 +328,7 @@ class Case:
 
     def plugin_case(self) -> tuple[str, list[str]]:
         """A controller plugin: the template or an example, mutated line by line."""
-        from fjm_cli.plugin import template
+        from fjm_cli.controllers.plugin import template
 
         rng = self.rng
         src = rng.choice(
@@ -397,7 +397,7 @@ class Case:
         return cmd, [cmd, *getattr(self, f"args_{cmd}")()]
 
     def _short_with(self, data: dict[str, Any], sets: list[str]) -> bool:
-        from fjm_cli.config import ExperimentError, apply_overrides
+        from fjm_cli.io.config import ExperimentError, apply_overrides
 
         try:
             merged = apply_overrides(data, sets[1::2], "fuzz")

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.polynomial import chebyshev as npcheb
 
-from fjm_cli import approximators as ap
+from fjm_cli.core import approximators as ap
 
 states = st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4).map(np.array)
 

@@ -1,4 +1,4 @@
-"""The batched loop (fjm_cli.batch_loop): every point equals its scalar run to the last bit,
+"""The batched loop (fjm_cli.loops.batched): every point equals its scalar run to the last bit,
 divergence included, and sweeps give the same rows batched or not."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ import pytest
 from conftest import PAPER_CNN, short
 from typer.testing import CliRunner
 
-from fjm_cli import batch
+from fjm_cli.build import batch
+from fjm_cli.build.simulation import simulate
 from fjm_cli.cli.main import app
-from fjm_cli.config import validate
-from fjm_cli.simulation import simulate
+from fjm_cli.io.config import validate
 
 
 def varied(
@@ -80,7 +80,7 @@ def test_without_noalias_the_same_bits():
     """The batched loop compiled without the private noalias flag (the fallback) agrees."""
     from numba import njit
 
-    from fjm_cli.batch_loop import batch_run, new_work
+    from fjm_cli.loops.batched import batch_run, new_work
 
     exps = varied(6, 2)
     P, Z = batch._params(exps)

@@ -1,4 +1,4 @@
-"""The n-link chain (fjm_cli.chain, chain_loop, chain_controllers) against mathematics anyone
+"""The n-link chain (fjm_cli.plants.chain, chain_loop, chain_controllers) against mathematics anyone
 can check: Lagrange's equations, energy, the skew identity, solve_ivp, and the single link."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fjm_cli import chain as ch
-from fjm_cli.simulation import build, simulate
+from fjm_cli.build.simulation import build, simulate
+from fjm_cli.plants import chain as ch
 
 RNG = np.random.default_rng(7)
 
@@ -179,7 +179,7 @@ def test_chain_agrees_with_dop853(n, kind):
             "record_every": 20000,
         },
     }
-    from fjm_cli.config import validate
+    from fjm_cli.io.config import validate
 
     e = validate(exp)
     loop = build(e)

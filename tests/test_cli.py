@@ -245,7 +245,7 @@ def test_trace_opens_in_xarray_with_time_and_units(tmp_path, cnn):
     pytest.importorskip("h5netcdf")
     out = tmp_path / "run"
     assert invoke("run", cnn, "--out", out, "-q").exit_code == 0
-    from fjm_cli.trace import read_trace
+    from fjm_cli.io.trace import read_trace
 
     r = read_trace(out / "trace.h5")
     with xr.open_dataset(out / "trace.h5", engine="h5netcdf") as ds:
@@ -279,7 +279,7 @@ def test_old_traces_still_read_and_plot(tmp_path, cnn, fmt):
                 d = g.create_dataset(name, data=ds[()][:, 0])
                 d.attrs["units"] = ds.attrs["units"]
                 d.dims[0].attach_scale(t)
-    from fjm_cli.trace import read_trace
+    from fjm_cli.io.trace import read_trace
 
     a, b = read_trace(out / "trace.h5"), read_trace(old)
     assert a.signals.keys() == b.signals.keys() and a.metrics == b.metrics
@@ -315,7 +315,7 @@ def test_overlay_merges_a_scenario(tmp_path, cnn):
 
 
 def test_every_scenario_file_is_a_valid_overlay():
-    from fjm_cli.config import load_experiment
+    from fjm_cli.io.config import load_experiment
 
     root = Path(__file__).resolve().parents[1] / "configs"
     scenarios = sorted((root / "scenarios").glob("*.yaml"))

@@ -6,12 +6,12 @@ import pytest
 from conftest import short
 from scipy.integrate import solve_ivp
 
-from fjm_cli import closed_loop as cl
-from fjm_cli import metrics as mt
-from fjm_cli import reference as rf
-from fjm_cli.config import validate
-from fjm_cli.integrator import rk4_step
-from fjm_cli.simulation import build, simulate
+from fjm_cli.build.simulation import build, simulate
+from fjm_cli.core import metrics as mt
+from fjm_cli.core import reference as rf
+from fjm_cli.core.integrator import rk4_step
+from fjm_cli.io.config import validate
+from fjm_cli.loops import single_link as cl
 
 
 def _run_loop(exp: dict, duration: float, dt: float) -> np.ndarray:
@@ -178,9 +178,9 @@ ROBUST = {"controller": {"kind": "model-neural", "adaptive_inertia": {"gain": 1.
 def test_loop_without_nrt_is_bit_identical_to_the_loop_with_nrt(
     experiment, unc, ctrl, run_steps_with_nrt
 ):
-    """run_steps is compiled without reference counting (fjm_cli._jit.jit_loop); the same
+    """run_steps is compiled without reference counting (fjm_cli.core.jit.jit_loop); the same
     source compiled with numba's default memory management must give the same bits."""
-    from fjm_cli._jit import _HAS_NRT_OPTION
+    from fjm_cli.core.jit import _HAS_NRT_OPTION
 
     assert cl.run_steps.targetoptions.get("_nrt") is (False if _HAS_NRT_OPTION else None)
     if ctrl is not None:
@@ -223,7 +223,7 @@ def test_compiled_loop_is_the_generic_rk4_step_of_the_rhs(experiment):
 def test_chunked_run_records_the_same_rows_as_one_chunk(monkeypatch):
     """simulate() runs the loop in chunks (for progress); a record interval that does not divide
     the chunk length must not shift or drop rows."""
-    from fjm_cli import simulation as sm
+    from fjm_cli.build import simulation as sm
 
     exp = {"simulation": {"duration": 0.5, "steady_state_from": 0.25, "record_every": 7}}
     monkeypatch.setattr(sm, "CHUNK_STEPS", 1000)

@@ -13,8 +13,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from fjm_cli import controllers as ctl
-from fjm_cli.config import validate
-from fjm_cli.simulation import build, simulate
+from fjm_cli.build.simulation import build, simulate
+from fjm_cli.io.config import validate
 
 
 def experiment(controller: dict, duration: float, plant: dict | None = None, **sim) -> dict:
@@ -209,7 +209,7 @@ def test_every_kind_runs_through_the_command_line_and_its_trace(tmp_path, kind):
     from typer.testing import CliRunner
 
     from fjm_cli.cli.main import app
-    from fjm_cli.trace import read_trace
+    from fjm_cli.io.trace import read_trace
 
     f = tmp_path / "e.yaml"
     f.write_text(yaml.safe_dump({"name": kind, **experiment({"kind": kind}, 0.5)}))
@@ -229,11 +229,11 @@ def test_the_core_imports_no_shell_library():
     yaml beyond what numba itself imports."""
     code = (
         "import sys; import numba; before = set(sys.modules)\n"
-        "import fjm_cli.closed_loop, fjm_cli.controllers\n"
+        "import fjm_cli.loops.single_link, fjm_cli.controllers\n"
         "new = set(sys.modules) - before\n"
         "bad = [m for m in new if m.split('.')[0] in "
-        "{'pydantic', 'yaml', 'h5py', 'matplotlib', 'typer', 'rich', 'fjm_cli.config'}]\n"
-        "bad += [m for m in new if m in {'fjm_cli.config', 'fjm_cli.trace', 'fjm_cli.cli'}]\n"
+        "{'pydantic', 'yaml', 'h5py', 'matplotlib', 'typer', 'rich', 'fjm_cli.io.config'}]\n"
+        "bad += [m for m in new if m in {'fjm_cli.io.config', 'fjm_cli.io.trace', 'fjm_cli.cli'}]\n"
         "print(sorted(bad))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

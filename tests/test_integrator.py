@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from fjm_cli.integrator import RK4_A, RK4_B, RK4_C, order_conditions, rk4_solve, rk4_step
+from fjm_cli.core.integrator import RK4_A, RK4_B, RK4_C, order_conditions, rk4_solve, rk4_step
 
 
 def test_tableau_satisfies_the_order_conditions_up_to_four():

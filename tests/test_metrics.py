@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fjm_cli.metrics import metrics_of_samples
+from fjm_cli.core.metrics import metrics_of_samples
 
 
 def test_metrics_of_sine_error_over_two_periods():

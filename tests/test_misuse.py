@@ -380,7 +380,7 @@ def test_disk_full_is_one_line_exit_4_and_nothing_half_written(tmp_path, base, t
 
 
 def test_disk_full_while_writing_is_caught(tmp_path, tiny_fs, monkeypatch):
-    import fjm_cli.trace as tr
+    import fjm_cli.io.trace as tr
 
     monkeypatch.setattr(tr, "free_bytes", lambda folder: 1 << 40)  # the check passes ...
     exp = write(tmp_path / "e.yaml", short(PAPER_CNN, 3.0))

@@ -210,7 +210,7 @@ def test_dask_workers_in_their_own_processes_get_the_plugin(lab: Path) -> None:
     """A sweep on a real scheduler (worker processes that never loaded the plugin) gives the
     rows of the local sweep."""
     distributed = pytest.importorskip("distributed")
-    from fjm_cli.sweep import run_sweep
+    from fjm_cli.studies.sweep import run_sweep
 
     exp = experiment(lab, {"kind": "plugin", "module": "pd.py"}, "dk")
     spec = ["controller.params.kp=10,40"]

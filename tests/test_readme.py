@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from fjm_cli.fields import reference_markdown
+from fjm_cli.io.fields import reference_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fjm_cli import reference as rf
-from fjm_cli.plant import E1, E2, PlantParams, alpha, plant_rhs
+from fjm_cli.core import reference as rf
+from fjm_cli.plants.single_link import E1, E2, PlantParams, alpha, plant_rhs
 
 P = PlantParams(1.35e-3, 0.216, 0.2, 0.02, 9.8, 7.47)
 

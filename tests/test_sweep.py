@@ -16,7 +16,7 @@ from conftest import PAPER_CNN, short
 from typer.testing import CliRunner
 
 from fjm_cli.cli.main import app
-from fjm_cli.sweep import SweepError, expand, parse_spec, run_sweep
+from fjm_cli.studies.sweep import SweepError, expand, parse_spec, run_sweep
 
 runner = CliRunner()
 BASE = short(PAPER_CNN, 0.5, dt=1e-3)
@@ -240,7 +240,7 @@ def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
 
 
 def test_save_traces_writes_one_trace_per_point(tmp_path):
-    from fjm_cli.trace import read_trace
+    from fjm_cli.io.trace import read_trace
 
     out = tmp_path / "s"
     run_sweep(base_file(tmp_path), ["controller.gains.k1=1.0,2.0"], out, jobs=1, save_traces=True)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from test_misuse import children
 from typer.testing import CliRunner
 
-from fjm_cli.config import dump_yaml, load_yaml
+from fjm_cli.io.config import dump_yaml, load_yaml
 
 runner = CliRunner()
 FJM = [sys.executable, "-m", "fjm_cli.cli.main"]
@@ -283,7 +283,7 @@ def test_a_damaged_trace_is_no_cache_hit(tmp_path: Path, tiny: Path, damage: str
 def test_json_is_always_valid_json(tmp_path: Path) -> None:
     """Item 11: an infinite metric is written as null with a reason, in --json and in
     metrics.json (strict parsers refuse Infinity)."""
-    from fjm_cli.atomic import json_text
+    from fjm_cli.io.atomic import json_text
 
     doc = {"metrics": {"itae": float("inf"), "iae": float("nan"), "rmse": 1.0}}
     text = json_text(doc)
@@ -346,7 +346,7 @@ def test_objectives_never_crash_a_study(tmp_path: Path, tiny: Path, objective: s
 
 
 def test_a_negative_constraint_bound_is_a_bound(tmp_path: Path, tiny: Path) -> None:
-    from fjm_cli.tune import parse_constraint
+    from fjm_cli.studies.tune import parse_constraint
 
     c = parse_constraint("itae<=-1")
     assert c.bound == -1.0 and c.violation({"itae": 0.5}) == 1.5
@@ -515,7 +515,7 @@ def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None
     git_describe; in fjm's own checkout it records fjm's."""
     import shutil
 
-    from fjm_cli import provenance
+    from fjm_cli.io import provenance
 
     repo = tmp_path / "user-project"
     shutil.copytree(
@@ -527,7 +527,7 @@ def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None
     subprocess.run([*git, "init", "-q", str(repo)], check=True)
     subprocess.run([*git, "-C", str(repo), "add", "-A"], check=True)
     subprocess.run([*git, "-C", str(repo), "commit", "-qm", "theirs"], check=True)
-    code = "from fjm_cli.provenance import git_describe; print(repr(git_describe()))"
+    code = "from fjm_cli.io.provenance import git_describe; print(repr(git_describe()))"
     out = subprocess.run(
         [sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(repo / "lib")},
         capture_output=True, text=True, check=True, cwd=tmp_path,
@@ -538,7 +538,8 @@ def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None
 def test_importing_the_figures_keeps_the_callers_backend() -> None:
     """A notebook's inline backend stays on after fjm's figures are imported (issue 22)."""
     code = (
-        "import matplotlib; matplotlib.use('svg'); import fjm_cli.plotting, fjm_cli.sweep_plots;"
+        "import matplotlib; matplotlib.use('svg');"
+        " import fjm_cli.viz.plotting, fjm_cli.viz.sweep_plots;"
         " print(matplotlib.get_backend())"
     )
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
@@ -547,7 +548,7 @@ def test_importing_the_figures_keeps_the_callers_backend() -> None:
 
 
 def test_list_shows_every_shipped_name_with_its_description() -> None:
-    from fjm_cli.config import shipped
+    from fjm_cli.io.config import shipped
 
     r = invoke("list")
     assert r.exit_code == 0
@@ -562,7 +563,7 @@ def test_list_shows_every_shipped_name_with_its_description() -> None:
 
 def test_warm_is_a_command_and_its_help_compiles_nothing(tmp_path: Path) -> None:
     env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-m", "fjm_cli.warm", "--help"], env=env,
+    out = subprocess.run([sys.executable, "-m", "fjm_cli.build.warm", "--help"], env=env,
                          capture_output=True, text=True)  # fmt: skip
     assert out.returncode == 0 and "kinds" in out.stdout
     assert not (tmp_path / "cache").exists()  # nothing compiled

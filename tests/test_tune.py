@@ -16,7 +16,7 @@ from conftest import PAPER_CNN, short
 from typer.testing import CliRunner
 
 from fjm_cli.cli.main import app
-from fjm_cli.tune import parse_constraint, parse_expression, run_tune
+from fjm_cli.studies.tune import parse_constraint, parse_expression, run_tune
 
 pytest.importorskip("optuna")
 runner = CliRunner()

@@ -12,10 +12,11 @@ import pytest
 from conftest import LIU_RBF, PAPER_CNN, short
 from scipy.integrate import solve_ivp
 
-from fjm_cli import uncertainty as unc
-from fjm_cli.config import ExperimentError, validate
-from fjm_cli.plant import PlantParams
-from fjm_cli.simulation import build, simulate
+from fjm_cli.build import uncertainty as unc
+from fjm_cli.build.simulation import build, simulate
+from fjm_cli.io.config import ExperimentError, validate
+from fjm_cli.plants.single_link import PlantParams
+from fjm_cli.plants.uncertainty import plant_at, torques_at
 
 P0 = PlantParams(1.35e-3, 0.216, 0.2, 0.02, 9.8, 7.47)
 
@@ -52,13 +53,13 @@ def test_parameter_schedules_match_their_closed_forms():
     )
     terms = unc.param_terms(exp.uncertainty.parameters)
     for t in np.linspace(0.0, 20.0, 41):
-        p = unc.plant_at(t, t, P0, terms)
+        p = plant_at(t, t, P0, terms)
         ramp = -0.1 * min(1.0, max(0.0, (t - 2.0) / 4.0))
         assert p.stiffness == pytest.approx(7.47 * (1 + 0.3 * math.sin(0.5 * t + 0.2) + ramp))
         assert p.mass == pytest.approx(0.2 * (1.5 if t >= 10.0 else 1.0))
         assert p.link_inertia == P0.link_inertia and p.gravity == P0.gravity
     # a step is judged at the step's start time: it lands on a step boundary
-    assert unc.plant_at(10.00005, 9.9999, P0, terms).mass == 0.2
+    assert plant_at(10.00005, 9.9999, P0, terms).mass == 0.2
 
 
 def test_torque_schedules_match_their_closed_forms():
@@ -74,7 +75,7 @@ def test_torque_schedules_match_their_closed_forms():
     )
     terms = unc.torque_terms(exp)
     for t in np.linspace(0.0, 6.0, 25):
-        dl, dm = unc.torques_at(t, t, terms)
+        dl, dm = torques_at(t, t, terms)
         assert dl == pytest.approx(0.01 * math.sin(2.0 * t + 0.5))
         assert dm == (-0.02 if t >= 3.0 else 0.0)
 
@@ -244,8 +245,8 @@ def test_streamed_random_signals_are_the_held_signals_chunk_by_chunk():
     with pytest.raises(ValueError, match="out of order"):
         unc.HeldStream(exp).rows(5, 10)
     # the streamed run equals the loop on the whole array
-    from fjm_cli import metrics as mt
-    from fjm_cli.simulation import build
+    from fjm_cli.build.simulation import build
+    from fjm_cli.core import metrics as mt
 
     loop = build(exp)
     z, n = loop.z0.copy(), exp.simulation.n_steps

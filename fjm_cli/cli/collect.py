@@ -20,7 +20,7 @@ from fjm_cli.cli.common import (
 def check_table_target(out: Path, force: bool, ours) -> None:
     """Refuse to replace a folder, a file of an fjm folder, or (without --force) a file that
     is not one of this command's own tables."""
-    from fjm_cli.atomic import owning_fjm_folder
+    from fjm_cli.io.atomic import owning_fjm_folder
 
     if out.is_dir():
         raise fail(f"--out {out}: is a folder; give a file name")
@@ -54,8 +54,8 @@ def collect(
 
     Example: fjm collect results/ --out results/runs.csv
     """
-    from fjm_cli.atomic import atomic_path, write_text
-    from fjm_cli.collect import COLUMNS, collect, is_collect_table, to_csv
+    from fjm_cli.io.atomic import atomic_path, write_text
+    from fjm_cli.studies.collect import COLUMNS, collect, is_collect_table, to_csv
 
     suffix = out.suffix.lower()
     if suffix not in {".csv", ".parquet"}:

@@ -16,8 +16,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 from rich.text import Text
 
-from fjm_cli.atomic import OutputDirError
-from fjm_cli.config import ExperimentError
+from fjm_cli.io.atomic import OutputDirError
+from fjm_cli.io.config import ExperimentError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
 
@@ -73,7 +73,7 @@ JsonOption = Annotated[
 
 
 def print_json(doc: dict[str, Any]) -> None:
-    from fjm_cli.atomic import json_text
+    from fjm_cli.io.atomic import json_text
 
     typer.echo(json_text(doc), nl=False)
 
@@ -236,7 +236,7 @@ def step_progress(bar: LazyProgress) -> Callable[[int, int], None]:
 
 
 def metrics_table(metrics: dict[str, Any], title: str) -> Table:
-    from fjm_cli.metrics import METRIC_UNITS
+    from fjm_cli.core.metrics import METRIC_UNITS
 
     def fmt(v: Any) -> str:
         return "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))

@@ -58,12 +58,12 @@ def compare(
 
     Example: fjm compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml --gate itae
     """
-    from fjm_cli.atomic import staged_dir
-    from fjm_cli.config import load_experiment, read_raw
-    from fjm_cli.metrics import METRIC_KEYS
-    from fjm_cli.runs import check_comparable, rows_of, table, write_comparison
-    from fjm_cli.runs import gate as gate_check
-    from fjm_cli.simulation import check_memory, simulate
+    from fjm_cli.build.simulation import check_memory, simulate
+    from fjm_cli.core.metrics import METRIC_KEYS
+    from fjm_cli.io.atomic import staged_dir
+    from fjm_cli.io.config import load_experiment, read_raw
+    from fjm_cli.studies.runs import check_comparable, rows_of, table, write_comparison
+    from fjm_cli.studies.runs import gate as gate_check
 
     fmt = check_format(fmt)
     if len(experiments) < 2:
@@ -103,7 +103,7 @@ def compare(
                     base += exp.simulation.n_steps
             write_comparison(tmp, results)
             if plots:
-                from fjm_cli.plotting import all_figures
+                from fjm_cli.viz.plotting import all_figures
 
                 all_figures(results, tmp, fmt)
     ok, reasons = gate_check(rows_of(results), gate_metrics) if gate_metrics else (True, [])

@@ -32,8 +32,8 @@ def controller(
 
     in an experiment file next to it. An existing file is never replaced.
     """
-    from fjm_cli.atomic import write_text
-    from fjm_cli.plugin import template
+    from fjm_cli.controllers.plugin import template
+    from fjm_cli.io.atomic import write_text
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
         raise fail(f"{name!r}: a plugin name is letters, digits and _ (a Python identifier)")

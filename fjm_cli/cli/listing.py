@@ -22,7 +22,7 @@ def list_(
 
     Example: fjm list scenarios
     """
-    from fjm_cli.config import SHIPPED, ExperimentError, read_raw, shipped
+    from fjm_cli.io.config import SHIPPED, ExperimentError, read_raw, shipped
 
     rows = []
     for name in shipped():

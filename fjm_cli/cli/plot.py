@@ -51,9 +51,9 @@ def plot(
     A figure never replaces a file that fjm did not write (use --force); if one would,
     nothing is written.
     """
-    from fjm_cli.atomic import staged_files
-    from fjm_cli.plotting import all_figures
-    from fjm_cli.trace import read_trace
+    from fjm_cli.io.atomic import staged_files
+    from fjm_cli.io.trace import read_trace
+    from fjm_cli.viz.plotting import all_figures
 
     fmt = check_format(fmt)
     if not path.exists():
@@ -62,7 +62,7 @@ def plot(
         raise fail(f"--out {out}: exists and is not a folder")
     with invalid_input_exits():
         if path.is_dir() and (path / "sweep.yaml").is_file():
-            from fjm_cli.sweep_plots import sweep_figures
+            from fjm_cli.viz.sweep_plots import sweep_figures
 
             with staged_files(out or path, force) as (tmp, written):
                 written += sweep_figures(path, tmp, fmt, metric)

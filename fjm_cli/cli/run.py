@@ -50,8 +50,8 @@ def run(
 
     Example: fjm run configs/paper/cnn.yaml --set controller.gains.k1=2.0
     """
-    from fjm_cli.config import load_experiment
-    from fjm_cli.runs import cached_run, default_run_dir, run_to_dir
+    from fjm_cli.io.config import load_experiment
+    from fjm_cli.studies.runs import cached_run, default_run_dir, run_to_dir
 
     with invalid_input_exits():
         exp = load_experiment(experiment, set_ or [], overlay)

@@ -49,9 +49,9 @@ def scenarios(
     Example: fjm scenarios configs/paper/cnn.yaml configs/robust/cnn.yaml
     -S configs/scenarios/payload.yaml
     """
-    from fjm_cli.config import SHIPPED
-    from fjm_cli.runs import to_markdown
-    from fjm_cli.scenarios import run_scenarios
+    from fjm_cli.io.config import SHIPPED
+    from fjm_cli.studies.runs import to_markdown
+    from fjm_cli.studies.scenarios import run_scenarios
 
     here = sorted(Path("configs/scenarios").glob("*.yaml"))
     files = scenario or here or sorted((SHIPPED / "scenarios").glob("*.yaml"))

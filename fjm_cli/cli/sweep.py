@@ -80,10 +80,10 @@ def sweep(
     import hashlib
     import json
 
-    from fjm_cli.config import load_experiment
-    from fjm_cli.metrics import METRIC_KEYS
-    from fjm_cli.sweep import run_sweep
-    from fjm_cli.sweep_summary import write_summary
+    from fjm_cli.core.metrics import METRIC_KEYS
+    from fjm_cli.io.config import load_experiment
+    from fjm_cli.studies.sweep import run_sweep
+    from fjm_cli.studies.sweep_summary import write_summary
 
     if executor not in {"local", "dask"}:
         raise typer.BadParameter("expected local or dask", param_hint="--executor")
@@ -122,7 +122,7 @@ def sweep(
         summary = write_summary(out, metric)
         written = []
         if plots:
-            from fjm_cli.sweep_plots import sweep_figures
+            from fjm_cli.viz.sweep_plots import sweep_figures
 
             try:
                 written = sweep_figures(out, out, "png", metric)

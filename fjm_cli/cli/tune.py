@@ -81,8 +81,8 @@ def tune(
     import hashlib
     import json
 
-    from fjm_cli.config import load_experiment
-    from fjm_cli.tune import run_tune
+    from fjm_cli.io.config import load_experiment
+    from fjm_cli.studies.tune import run_tune
 
     try:
         import optuna  # noqa: F401

@@ -19,7 +19,7 @@ def validate(
 
     Exit 0 when valid, 2 with the file, field path and reason when not.
     """
-    from fjm_cli.config import dump_yaml, load_experiment
+    from fjm_cli.io.config import dump_yaml, load_experiment
 
     with invalid_input_exits():
         exp = load_experiment(experiment, set_ or [], overlay)

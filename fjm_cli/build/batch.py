@@ -1,0 +1,191 @@
+"""Run many experiments through the batched loop (``fjm_cli.loops.batched``) when they share its
+structure, and through ``simulate`` otherwise; the metrics are the same either way."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fjm_cli.core import metrics as mt
+from fjm_cli.loops.batched import BatchParams, batch_run, new_work
+from fjm_cli.loops.rk4 import DIVERGED
+from fjm_cli.io.config import Experiment, NeuralController, PlantConfig, SineReference
+from fjm_cli.build.simulation import build, simulate
+from fjm_cli.build.uncertainty import param_terms
+
+MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
+
+
+# What the batched loop reads (``_params`` and ``batch_run``), by path prefix. A point is batched
+# only if every field it sets (every leaf that differs from the defaults of its kinds) is one
+# of these; anything else, including fields added to the experiment file later, runs scalar.
+BATCH_READS = (
+    "name", "description", "reported", "plant.kind", "plant.link_inertia",
+    "plant.motor_inertia", "plant.mass", "plant.com_distance", "plant.gravity",
+    "plant.stiffness", "plant.initial_state", "reference", "controller.kind",
+    "controller.gains", "controller.approximator", "controller.adaptation", "simulation.dt",
+    "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
+    "simulation.divergence_bound", "uncertainty.parameters",
+)  # fmt: skip
+
+
+def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_leaves(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d}
+
+
+def _defaults(exp: Experiment) -> dict[str, Any]:
+    """The leaves of the experiment with the same kinds and nothing else set."""
+    from fjm_cli.io.config import validate
+
+    d = exp.to_dict()
+    kinds = {
+        "plant": {"kind": d["plant"]["kind"]},
+        "controller": {"kind": d["controller"]["kind"]},
+    }
+    if isinstance(d["reference"], dict):
+        kinds["reference"] = {"kind": d["reference"]["kind"]}
+    a = d["controller"].get("approximator")
+    if isinstance(a, dict):
+        kinds["controller"]["approximator"] = {"kind": a["kind"]}
+    try:
+        return _leaves(validate(kinds).to_dict())
+    except ValueError:
+        return {}
+
+
+def _read_by_batch(path: str) -> bool:
+    return any(path == p or path.startswith(p + ".") for p in BATCH_READS)
+
+
+def batch_key(exp: Experiment) -> tuple | None:
+    """What a batch must share, or None when the batched loop does not cover ``exp``: another
+    plant or controller kind, or any field set that the batched loop does not read."""
+    from fjm_cli.io import kinds
+
+    c = exp.controller
+    if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
+        return None
+    assert isinstance(c, NeuralController)  # the one kind the batched loop transcribes
+    default = _defaults(exp)
+    for path, value in _leaves(exp.to_dict()).items():
+        if not _read_by_batch(path) and (path not in default or default[path] != value):
+            return None
+    unc = exp.uncertainty
+    r = exp.reference
+    terms = 1 if isinstance(r, SineReference) else len(r.terms)
+    a = c.approximator
+    size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+    s = exp.simulation
+    varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
+    return (*size, s.dt, s.n_steps, terms, varying)
+
+
+def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
+    """The batch's parameters and its initial state Z0 (nz, B), from the scalar builder."""
+    loops = [build(e, held=False) for e in exps]
+    dt = exps[0].simulation.dt
+
+    def col(f) -> np.ndarray:
+        return np.ascontiguousarray([f(e, lp) for e, lp in zip(exps, loops, strict=True)])
+
+    c0 = loops[0].ctrl
+    terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
+    rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
+    centers = np.stack([lp.ctrl.centers for lp in loops], axis=-1)  # (nb, 4, B) or (0, 4, B)
+    P = BatchParams(
+        col(lambda e, lp: lp.model.plant.link_inertia),
+        col(lambda e, lp: lp.model.plant.motor_inertia),
+        col(lambda e, lp: lp.model.plant.mass),
+        col(lambda e, lp: lp.model.plant.com_distance),
+        col(lambda e, lp: lp.model.plant.gravity),
+        col(lambda e, lp: lp.model.plant.stiffness),
+        col(lambda e, lp: lp.ctrl.gains.k1),
+        col(lambda e, lp: lp.ctrl.gains.k2),
+        col(lambda e, lp: lp.ctrl.gains.k3),
+        col(lambda e, lp: lp.ctrl.gains.k4),
+        col(lambda e, lp: lp.ctrl.adapt.gamma1),
+        col(lambda e, lp: lp.ctrl.adapt.gamma2),
+        col(lambda e, lp: lp.ctrl.adapt.gamma3),
+        col(lambda e, lp: lp.ctrl.adapt.leakage),
+        col(lambda e, lp: lp.ctrl.adapt.eta),
+        col(lambda e, lp: lp.ctrl.adapt.alpha_min),
+        col(lambda e, lp: lp.ctrl.adapt.floor_rate),
+        np.ascontiguousarray(terms[:, 0]),
+        np.ascontiguousarray(terms[:, 1]),
+        np.ascontiguousarray(terms[:, 2]),
+        col(lambda e, lp: lp.ref.offset),
+        np.ascontiguousarray(rot[:, 0]),
+        np.ascontiguousarray(rot[:, 1]),
+        col(lambda e, lp: e.simulation.steady_state_from),
+        col(lambda e, lp: e.simulation.divergence_bound),
+        all(
+            np.array_equal(lp.ref.terms, loops[0].ref.terms)
+            and lp.ref.offset == loops[0].ref.offset
+            for lp in loops
+        ),
+        int(c0.net_kind),
+        int(c0.order),
+        int(c0.nb),
+        np.ascontiguousarray(centers),
+        col(lambda e, lp: lp.ctrl.width),
+        np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
+        np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),
+        np.ascontiguousarray(np.stack([lp.param_terms[:, 2:] for lp in loops], axis=-1)),
+    )
+    Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
+    return P, Z0
+
+
+def ap_rot(terms: np.ndarray, dt: float) -> np.ndarray:
+    """``reference.half_step_rotations``, the same numbers."""
+    from fjm_cli.core.reference import half_step_rotations
+
+    return half_step_rotations(terms, dt)
+
+
+def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
+    """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
+    P, Z = _params(exps)
+    B = len(exps)
+    W = new_work(Z.shape[0], P.nb, B)
+    s = exps[0].simulation
+    batch_run(Z, s.n_steps, s.dt, P, W)
+    out = []
+    for b in range(B):
+        if W.status[b] == DIVERGED:
+            t_end = round(int(W.steps[b]) * s.dt, 12)
+            m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end}
+            m.update(dict.fromkeys(mt.METRIC_KEYS))
+        else:
+            m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None}
+            m.update(mt.finalize(W.acc[:, b].copy()))
+        out.append(m)
+    return out
+
+
+def run_many(exps: list[Experiment], max_batch: int = MAX_BATCH) -> list[dict[str, Any]]:
+    """The metrics of every experiment, in order: batched where their keys agree (and there are
+    at least two), scalar otherwise."""
+    out: list[dict[str, Any] | None] = [None] * len(exps)
+    groups: dict[tuple, list[int]] = {}
+    for i, e in enumerate(exps):
+        key = batch_key(e)
+        if key is None:
+            out[i] = simulate(e, record=False).metrics
+        else:
+            groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        for start in range(0, len(idx), max_batch):
+            part = idx[start : start + max_batch]
+            if len(part) == 1:
+                out[part[0]] = simulate(exps[part[0]], record=False).metrics
+                continue
+            for i, m in zip(part, run_batch([exps[i] for i in part]), strict=True):
+                out[i] = m
+    return out  # type: ignore[return-value]

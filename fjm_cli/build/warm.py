@@ -1,0 +1,124 @@
+"""Compile every shipped kind into numba's cache, so that no first run waits for the compiler.
+
+``python -m fjm_cli.build.warm`` (``make install`` runs it) runs a few steps of one experiment per
+plant and controller kind, and a small batch of the batched loop, each in its own process
+(two at a time). The cache is keyed on the core sources (``fjm_cli.core.jit``), so the compiled
+code is never stale: an edit of a core file compiles afresh at the next run. Prints the
+compile time of each kind.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+# one experiment per compiled specialisation of a loop (the network kind is a runtime switch),
+# from the registry of kinds: every kind with a ``warm`` section, on each plant it runs on
+LINK = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1, "stiffness": 100.0,
+        "motor_inertia": 0.5}  # fmt: skip
+
+
+def _kinds() -> dict[str, dict]:
+    from fjm_cli.io.kinds import KINDS as REGISTRY
+
+    out: dict[str, dict] = {}
+    for name, kind in REGISTRY.items():
+        if kind.warm is None:
+            continue
+        out[f"single-link {name}"] = {"controller": {"kind": name, **kind.warm}}
+    for name, kind in REGISTRY.items():
+        if kind.warm is not None and kind.build_chain is not None:
+            out[f"chain {name}"] = {
+                "plant": {"kind": "chain", "links": [LINK, LINK]},
+                "controller": {"kind": name, **kind.warm},
+            }
+    return out
+
+
+KINDS: dict[str, dict] = _kinds()
+BATCH = "batched loop (single-link neural)"
+
+
+def compile_kind(name: str) -> tuple[str, float]:
+    """(name, seconds) of the first run of ``name``: its compile time, or its cache load."""
+    t0 = time.perf_counter()
+    sim = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
+    if name == BATCH:
+        from fjm_cli.build.batch import run_batch
+        from fjm_cli.io.config import validate
+
+        run_batch([validate({"name": f"p{i}", "simulation": sim}) for i in range(2)])
+    else:
+        from fjm_cli.build.simulation import simulate
+
+        simulate({**KINDS[name], "simulation": sim})
+    return name, time.perf_counter() - t0
+
+
+def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
+    """Compile (or load) every kind, ``jobs`` processes at a time; seconds per kind."""
+    names = names or [*KINDS, BATCH]
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        return dict(pool.map(compile_kind, names))
+
+
+def short_name(name: str) -> str:
+    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batch ->
+    ``batched``: the names ``fjm warm`` takes."""
+    if name == BATCH:
+        return "batched"
+    plant, _, kind = name.partition(" ")
+    return kind if plant == "single-link" else f"chain-{kind}"
+
+
+def select(wanted: list[str]) -> list[str]:
+    """The kinds named by ``wanted`` (short names); all for none. A ValueError names an
+    unknown one and lists the known."""
+    every = [*KINDS, BATCH]
+    if not wanted:
+        return every
+    by_short = {short_name(n): n for n in every}
+    bad = [w for w in wanted if w not in by_short]
+    if bad:
+        raise ValueError(f"unknown kind {bad[0]!r}; choose from {', '.join(by_short)}")
+    return [by_short[w] for w in dict.fromkeys(wanted)]
+
+
+def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
+    from fjm_cli.core import jit as _jit  # (only its cache folder: warm defines no compiled function)
+
+    jobs = min(jobs, os.cpu_count() or 1)
+    what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
+    out(f"fjm: compiling {what} into {_jit.cache_dir()} ({jobs} at a time)")
+    t0 = time.perf_counter()
+    times = warm(jobs, names)
+    for name, s in times.items():
+        out(f"  {short_name(name)}: {s:.1f} s")
+    out(f"fjm: compiled in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
+    return times
+
+
+def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m fjm_cli.build.warm",
+        description="Compile fjm's loops into numba's cache, so that no first run waits for the "
+        "compiler (the same as fjm warm).",
+    )
+    ap.add_argument(
+        "kinds", nargs="*", help="short names, e.g. neural chain-pd batched; all if none"
+    )
+    a = ap.parse_args()
+    try:
+        names = select(a.kinds)
+    except ValueError as err:
+        ap.error(str(err))
+    run(names, out=lambda text: print(text, flush=True))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,340 @@
+"""Many sweep points in one loop: the paper's controller on the single link, vectorised across
+points.
+
+A batch holds B experiments that share their structure (the single link, the ``neural``
+controller with the same network kind and basis size, the same dt and number of steps, the
+same number of reference terms, the same kinds of time-varying parameters and no other
+``uncertainty:``); every parameter may differ. The state
+is Z[i, b] (state i of point b), with the points as the innermost, contiguous axis, and every
+operation of ``loops.rk4.run_steps`` is written as a loop over b in the same order of
+floating-point operations as the scalar loop, so that each point's result equals its scalar
+run to the last bit (``tests/test_batch.py``) and the compiler can vectorise across points.
+Transcendentals (the plant's sine, the RBF's exponential) have their own loops: without a
+vector math library they are scalar calls, which would keep the rest of a loop scalar too.
+
+Compiled with ``_jit.jit_batch`` (LLVM told that the arrays do not overlap, without which it
+does not vectorise these loops). A point that diverges is done: its status, step count and
+state (the offending one) are kept; its lane goes on computing, unread, so that no loop needs a
+branch per point, and its batch-mates go on. The batch stops when every point has diverged.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from fjm_cli.core import metrics as mt
+from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
+from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
+from fjm_cli.core.jit import jit_batch, jit_inline
+from fjm_cli.loops.rk4 import DIVERGED, OK
+from fjm_cli.plants.uncertainty import DRIFT, STEP
+
+
+class BatchParams(NamedTuple):
+    """Per-point parameters, each (B,) unless said otherwise."""
+
+    D: np.ndarray
+    J: np.ndarray
+    m: np.ndarray
+    l: np.ndarray
+    g: np.ndarray
+    k: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    gamma1: np.ndarray
+    gamma2: np.ndarray
+    gamma3: np.ndarray
+    leakage: np.ndarray
+    eta: np.ndarray
+    alpha_min: np.ndarray
+    floor_rate: np.ndarray
+    amp: np.ndarray  # (T, B) reference sine terms
+    freq: np.ndarray  # (T, B)
+    phase: np.ndarray  # (T, B)
+    offset: np.ndarray
+    rot_s: np.ndarray  # (T, B) sin(w dt / 2)
+    rot_c: np.ndarray  # (T, B) cos(w dt / 2)
+    ss_from: np.ndarray
+    bound: np.ndarray
+    shared_ref: bool  # every point has the same reference: evaluated once, for point 0
+    net_kind: int
+    order: int
+    nb: int
+    centers: np.ndarray  # (nb, 4, B) RBF centres; (0, 4, B) for Chebyshev
+    width: np.ndarray  # (B,) RBF width
+    term_which: np.ndarray  # (n,) int64: the parameter of each uncertainty.param_terms row
+    term_kind: np.ndarray  # (n,) int64: DRIFT, STEP or RAMP
+    term_abc: np.ndarray  # (n, 3, B) its a, b, c per point
+
+
+class BatchWork(NamedTuple):
+    """Scratch of the batched loop (nothing under it allocates)."""
+
+    K0: np.ndarray  # (nz, B)
+    Ks: np.ndarray
+    zn: np.ndarray
+    zs: np.ndarray
+    R: np.ndarray  # (3, 5, B) the reference at t, t + dt/2, t + dt
+    phi: np.ndarray  # (nb, B)
+    tmp: np.ndarray  # (16, B) per-point intermediates
+    active: np.ndarray  # (B,) 1 while the point is advanced
+    status: np.ndarray  # (B,) int64
+    steps: np.ndarray  # (B,) int64: completed steps
+    acc: np.ndarray  # (N_ACC, B) the metrics accumulators
+    bad: np.ndarray  # (B,) scratch: components beyond the bound at this step
+    kept: np.ndarray  # (nz, B) the state each diverged point diverged with
+
+
+# rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters)
+E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K = range(15)
+
+
+@jit_inline
+def batch_references(t: float, P: BatchParams, R: np.ndarray, stages: bool) -> None:
+    """R[s, d, b]: ``reference.reference_stages`` per point (``stages``), else only R[0] as
+    ``reference.reference_derivatives`` (the same first stage)."""
+    B = 1 if P.shared_ref else R.shape[2]
+    for s in range(3):
+        for b in range(B):
+            R[s, 0, b] = P.offset[b]
+            for d in range(1, 5):
+                R[s, d, b] = 0.0
+    for i in range(P.amp.shape[0]):
+        for b in range(B):
+            a, w, ph = P.amp[i, b], P.freq[i, b], P.phase[i, b]
+            s0, c0 = np.sin(w * t + ph), np.cos(w * t + ph)
+            sr, cr = P.rot_s[i, b], P.rot_c[i, b]
+            s1, c1 = s0 * cr + c0 * sr, c0 * cr - s0 * sr
+            s2, c2 = s1 * cr + c1 * sr, c1 * cr - s1 * sr
+            w2 = w * w
+            for s, sn, cs in ((0, s0, c0), (1, s1, c1), (2, s2, c2)):
+                if s > 0 and not stages:
+                    break
+                R[s, 0, b] = R[s, 0, b] + a * sn
+                R[s, 1, b] = R[s, 1, b] + a * w * cs
+                R[s, 2, b] = R[s, 2, b] - a * w2 * sn
+                R[s, 3, b] = R[s, 3, b] - a * w2 * w * cs
+                R[s, 4, b] = R[s, 4, b] + a * w2 * w2 * sn
+    if P.shared_ref:  # the same numbers for every point
+        for s in range(3 if stages else 1):
+            for d in range(5):
+                for b in range(1, R.shape[2]):
+                    R[s, d, b] = R[s, d, 0]
+
+
+@jit_inline
+def batch_rhs(
+    t: float, t_step: float, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+):  # fmt: skip
+    """dZ = f(Z) at stage time t of the step that started at t_step, for every point
+    (``loops.single_link.closed_loop_rhs`` with ``controllers.neural_control`` and
+    ``plant.plant_rhs``; the plant's parameters vary as ``uncertainty.plant_at``, no other
+    uncertainty); W.tmp[TAU] and W.tmp[E1] hold each point's torque and e1."""
+    B = Z.shape[1]
+    nb = P.nb
+    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
+    phi, T = W.phi, W.tmp
+    if P.net_kind == CHEBYSHEV:  # approximators.chebyshev_basis
+        order = P.order
+        for b in range(B):
+            phi[0, b] = 1.0
+        for j in range(N_INPUTS):
+            base = 1 + j * order
+            for b in range(B):
+                phi[base, b] = Z[j, b]
+            if order > 1:
+                for b in range(B):
+                    phi[base + 1, b] = 2.0 * Z[j, b] * phi[base, b] - 1.0
+            for i in range(2, order):
+                for b in range(B):
+                    phi[base + i, b] = 2.0 * Z[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
+    else:  # approximators.rbf_basis
+        for n in range(nb):
+            for b in range(B):
+                r2 = 0.0
+                for j in range(N_INPUTS):
+                    d = Z[j, b] - P.centers[n, j, b]
+                    r2 += d * d
+                phi[n, b] = np.exp(-r2 / (2.0 * P.width[b] * P.width[b]))
+    for b in range(B):
+        T[E1H, b] = 0.0
+        T[D2H, b] = 0.0
+        T[E2H, b] = 0.0
+    for j in range(nb):  # controllers._dot, eq. (31)
+        for b in range(B):
+            T[E1H, b] += Z[o1 + j, b] * phi[j, b]
+            T[D2H, b] += Z[o2 + j, b] * phi[j, b]
+            T[E2H, b] += Z[o3 + j, b] * phi[j, b]
+    for b in range(B):  # controller.backstepping, eq. (6)-(26), and alpha_rate (39)
+        x1, x2, x3, x4 = Z[0, b], Z[1, b], Z[2, b], Z[3, b]
+        r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
+        k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
+        e1 = x1 - r0
+        x2d = r1 - k1 * e1
+        e2 = x2 - x2d
+        x2d_dot = r2 - k1 * (x2 - r1)
+        x3d = -T[E1H, b] + x2d_dot - k2 * e2 - e1
+        e3 = x3 - x3d
+        Delta1 = r3 - k1 * (x3 - r2) - k2 * (x3 - x2d_dot) - x2 + r1
+        x4d = Delta1 - T[D2H, b] - k3 * e3 - e2
+        e4 = x4 - x4d
+        eps1 = (
+            r4
+            - k1 * (x4 - r3)
+            - k2 * (x4 - r3 + k1 * (x3 - r2))
+            - x3
+            + r2
+            - k3 * (x4 - Delta1)
+            - (x3 - x2d_dot)
+        )
+        alpha_hat = Z[oa, b]
+        tau = (-T[E2H, b] + eps1 - k4 * e4 - e3) / alpha_hat
+        s = e4 * tau
+        if s > 0.0 or alpha_hat > P.alpha_min[b]:
+            dZ[oa, b] = s / P.eta[b]
+        else:
+            dZ[oa, b] = P.floor_rate[b]
+        T[LEAK, b] = P.leakage[b] * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)
+        T[TAU, b], T[E1, b], T[E2, b], T[E3, b], T[E4, b] = tau, e1, e2, e3, e4
+    for j in range(nb):  # controller.weight_rate, eq. (33)
+        for b in range(B):
+            leak = T[LEAK, b]
+            dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] - leak * Z[o1 + j, b])
+            dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E3, b] - leak * Z[o2 + j, b])
+            dZ[o3 + j, b] = P.gamma3[b] * (phi[j, b] * T[E4, b] - leak * Z[o3 + j, b])
+    for b in range(B):  # the one scalar call per point
+        T[SIN, b] = np.sin(Z[0, b])
+    n_terms = P.term_kind.shape[0]
+    if n_terms == 0:
+        for b in range(B):  # plant.plant_rhs, eq. (1)
+            spring = P.k[b] * (Z[0, b] - Z[2, b])
+            gravity_torque = P.m[b] * P.g[b] * P.l[b] * T[SIN, b]
+            dZ[0, b] = Z[1, b]
+            dZ[1, b] = (0.0 - gravity_torque - spring) / P.D[b]
+            dZ[2, b] = Z[3, b]
+            dZ[3, b] = (T[TAU, b] + 0.0 + spring) / P.J[b]
+        return
+    for r in range(R_D, R_K + 1):  # uncertainty.plant_at: p(t) = p0 (1 + sum of the terms)
+        for b in range(B):
+            T[r, b] = 1.0
+    for i in range(n_terms):
+        row, kind = R_D + P.term_which[i], P.term_kind[i]
+        for b in range(B):  # uncertainty._term
+            a, bb, c = P.term_abc[i, 0, b], P.term_abc[i, 1, b], P.term_abc[i, 2, b]
+            if kind == DRIFT:
+                d = a * np.sin(bb * t + c)
+            elif kind == STEP:
+                d = bb if t_step >= a else 0.0
+            else:
+                d = c * min(1.0, max(0.0, (t - a) / (bb - a)))
+            T[row, b] += d
+    for b in range(B):  # plant.plant_rhs with plant_at's parameters
+        D, J = P.D[b] * T[R_D, b], P.J[b] * T[R_J, b]
+        m, l, k = P.m[b] * T[R_M, b], P.l[b] * T[R_L, b], P.k[b] * T[R_K, b]
+        spring = k * (Z[0, b] - Z[2, b])
+        gravity_torque = m * P.g[b] * l * T[SIN, b]
+        dZ[0, b] = Z[1, b]
+        dZ[1, b] = (0.0 - gravity_torque - spring) / D
+        dZ[2, b] = Z[3, b]
+        dZ[3, b] = (T[TAU, b] + 0.0 + spring) / J
+
+
+@jit_inline
+def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> None:
+    """``metrics.accumulate`` for every point, without branches on the point (the metrics of
+    a point that diverged are dropped: its lane may go on accumulating garbage)."""
+    acc, T = W.acc, W.tmp
+    B = acc.shape[1]
+    if not first:  # every point has the same sample count
+        for b in range(B):
+            e, tau = T[E1, b], T[TAU, b]
+            ae = abs(e)
+            h = t - acc[mt.T_PREV, b]
+            ae0 = abs(acc[mt.E_PREV, b])
+            acc[mt.ITAE, b] += 0.5 * h * (acc[mt.T_PREV, b] * ae0 + t * ae)
+            acc[mt.IAE, b] += 0.5 * h * (ae0 + ae)
+            acc[mt.ISE, b] += 0.5 * h * (acc[mt.E_PREV, b] ** 2 + e * e)
+            acc[mt.ENERGY, b] += 0.5 * h * (acc[mt.TAU_PREV, b] ** 2 + tau * tau)
+            acc[mt.TV, b] += abs(tau - acc[mt.TAU_PREV, b])
+    for b in range(B):
+        e, tau = T[E1, b], T[TAU, b]
+        ae = abs(e)
+        acc[mt.MAX_E, b] = max(acc[mt.MAX_E, b], ae)
+        ss = acc[mt.MAX_SS, b]
+        acc[mt.MAX_SS, b] = max(ss, ae) if t >= P.ss_from[b] else ss
+        acc[mt.MAX_TAU, b] = max(acc[mt.MAX_TAU, b], abs(tau))
+        acc[mt.T_PREV, b], acc[mt.E_PREV, b], acc[mt.TAU_PREV, b] = t, e, tau
+        acc[mt.COUNT, b] += 1
+
+
+@jit_batch
+def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWork) -> int:
+    """Advance every point over steps 0..n_steps-1, then observe t_n (the final metrics
+    sample of ``simulation.simulate``). Returns how many points are still bounded."""
+    nz, B = Z.shape[0], Z.shape[1]
+    K0, Ks, zn, zs = W.K0, W.Ks, W.zn, W.zs
+    n_active = 0
+    for b in range(B):
+        n_active += W.active[b]
+    for k in range(n_steps):
+        if n_active == 0:
+            break
+        t = k * dt
+        batch_references(t, P, W.R, True)
+        batch_rhs(t, t, Z, W.R[0], P, W, K0)
+        batch_accumulate(t, k == 0, P, W)
+        for i in range(nz):
+            for b in range(B):
+                zn[i, b] = Z[i, b]
+        for s in range(1, N_STAGES):
+            h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
+            prev = K0 if s == 1 else Ks
+            for i in range(nz):
+                for b in range(B):
+                    zn[i, b] += h_b * prev[i, b]
+                    zs[i, b] = Z[i, b] + h_a * prev[i, b]
+            batch_rhs(t + RK4_C[s] * dt, t, zs, W.R[1] if s < 3 else W.R[2], P, W, Ks)
+        h_b = RK4_B[N_STAGES - 1] * dt
+        bad = W.bad
+        for b in range(B):
+            bad[b] = 0.0
+        for i in range(nz):
+            for b in range(B):
+                z = zn[i, b] + h_b * Ks[i, b]
+                Z[i, b] = z
+                bad[b] += 0.0 if abs(z) <= P.bound[b] else 1.0  # also catches NaN
+        for b in range(B):
+            if bad[b] > 0.0 and W.active[b] != 0:  # diverged at this step: keep its state
+                W.active[b] = 0
+                W.status[b] = DIVERGED
+                W.steps[b] = k + 1
+                n_active -= 1
+                for i in range(nz):
+                    W.kept[i, b] = Z[i, b]
+    for b in range(B):
+        if W.active[b] != 0:
+            W.steps[b] = n_steps
+        else:  # the state it diverged with (the lane went on, unread)
+            for i in range(nz):
+                Z[i, b] = W.kept[i, b]
+    if n_active > 0:  # the last sample, at t_n
+        t = n_steps * dt
+        batch_references(t, P, W.R, False)
+        batch_rhs(t, t, Z, W.R[0], P, W, K0)
+        batch_accumulate(t, False, P, W)
+    return n_active
+
+
+def new_work(nz: int, nb: int, B: int) -> BatchWork:
+    acc = np.zeros((mt.N_ACC, B))
+    acc[mt.MAX_SS] = -1.0
+    return BatchWork(
+        np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)),
+        np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((16, B)), np.ones(B, dtype=np.int64),
+        np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
+        np.zeros((nz, B)),
+    )  # fmt: skip
