@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
-	$(BIN)/python -m fjm_cli.warm
+	$(BIN)/fjm warm
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv and install fjm with its dev tools
@@ -96,7 +96,7 @@ ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/
 	configs/baselines/pd.yaml configs/robust/cnn.yaml configs/robust/rbf.yaml
 
 robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
-	$(BIN)/python -m fjm_cli.robust_study --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
+	$(BIN)/python -m fjm_cli.studies.robust --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
 
 CHAIN := $(sort $(wildcard configs/chain/2link-*.yaml))
 
@@ -114,6 +114,6 @@ tune: sweep-gains  ## tune k1..k4 of the paper CNN and the robust CNN for ITAE: 
 		--out results/tune/paper-cnn -q
 	$(FJM) tune configs/robust/cnn.yaml $(TUNED) --objective itae --trials 80 --seed 0 \
 		--out results/tune/robust-cnn -q
-	$(BIN)/python -m fjm_cli.tune results/sweeps/gains results/tune/paper-cnn \
+	$(BIN)/python -m fjm_cli.studies.tune results/sweeps/gains results/tune/paper-cnn \
 		results/tune/robust-cnn > results/tune/summary.md
 	@cat results/tune/summary.md

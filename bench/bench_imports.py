@@ -51,7 +51,7 @@ def main() -> None:
         print(f"imported although a run does not need them: {', '.join(stray)}")
     dest = ROOT / "results" / "bench"
     dest.mkdir(parents=True, exist_ok=True)
-    from fjm_cli.atomic import write_manifest
+    from fjm_cli.io.atomic import write_manifest
 
     write_manifest(dest, "bench")
     (dest / "imports.json").write_text(

@@ -3,7 +3,7 @@
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
 k1..k4 drawn in 1.5..2.0, all bounded) with a process pool, twice in this run: one point per
 unit of work (--batch 1, the scalar loop) and in batches (the vectorised loop,
-fjm_cli.batch_loop). Reports points/s of both, their ratio, the parallel efficiency of the
+fjm_cli.loops.batched). Reports points/s of both, their ratio, the parallel efficiency of the
 scalar sweep (throughput / (cores / time of one run)), and that both gave the same rows.
 Writes results/bench/sweep.json.
 """
@@ -27,10 +27,10 @@ def simd_mix() -> dict[str, int]:
 
     from numba import njit
 
-    from fjm_cli import batch
-    from fjm_cli._jit import HAS_NOALIAS
-    from fjm_cli.batch_loop import batch_run, new_work
-    from fjm_cli.config import validate
+    from fjm_cli.build import batch
+    from fjm_cli.core.jit import HAS_NOALIAS
+    from fjm_cli.io.config import validate
+    from fjm_cli.loops.batched import batch_run, new_work
 
     opts = {"noalias": True} if HAS_NOALIAS else {}
     fresh = njit(error_model="numpy", _nrt=False, **opts)(batch_run.py_func)
@@ -51,8 +51,8 @@ def simd_mix() -> dict[str, int]:
 
 
 def main() -> None:
-    from fjm_cli.simulation import simulate
-    from fjm_cli.sweep import run_sweep
+    from fjm_cli.build.simulation import simulate
+    from fjm_cli.studies.sweep import run_sweep
 
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
     jobs = os.cpu_count() or 1
@@ -92,7 +92,7 @@ def main() -> None:
         f"mul/add/sub/div; registers named {mix['256-bit']}x ymm, {mix['512-bit']}x zmm"
     )
     (ROOT / "results" / "bench").mkdir(parents=True, exist_ok=True)
-    from fjm_cli.atomic import write_manifest
+    from fjm_cli.io.atomic import write_manifest
 
     write_manifest(ROOT / "results" / "bench", "bench")
     (ROOT / "results" / "bench" / "sweep.json").write_text(

@@ -27,7 +27,7 @@ exponential). Like `exact`, it knows the plant section's model, not the uncertai
 
 import numpy as np
 
-from fjm_cli.plugin import Param
+from fjm_cli import Param
 
 PARAMS = {
     "lam": Param(10.0, unit="1/s", low=0.0, doc="the closed-loop poles, all at s = -lam"),

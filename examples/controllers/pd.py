@@ -12,7 +12,7 @@ metrics to the last bit (tests/test_plugins.py checks it).
 
 import numpy as np
 
-from fjm_cli.plugin import Param
+from fjm_cli import Param
 
 PARAMS = {
     "kp": Param(20.0, unit="N m/rad", low=0.0, doc="motor position gain"),

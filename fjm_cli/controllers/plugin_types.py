@@ -3,9 +3,9 @@
 numba's cache stores each compiled loop under its argument types, and a plugin's types are
 classes made when the plugin is loaded (``fjm_cli.controllers.plugin``). Pickled types name
 their class by module and name, so the classes live here: a loaded plugin's are registered
-under names that carry the hash of its source (an edited plugin gets new names, so no stale loop is ever
-loaded), and a name of a plugin not loaded in this process resolves to an empty placeholder,
-which lets numba read a cache index that lists other plugins' loops.
+under names that carry the hash of its source (an edited plugin gets new names, so no stale
+loop is ever loaded), and a name of a plugin not loaded in this process resolves to an empty
+placeholder, which lets numba read a cache index that lists other plugins' loops.
 """
 
 from __future__ import annotations
