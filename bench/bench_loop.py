@@ -49,11 +49,15 @@ print(json.dumps({"wall": wall, "itae": float(sol.y[-1, -1]), "nfev": int(sol.nf
 
 TIMER = r"""
 import json, statistics, sys, time
-from fjm_cli.io.config import load_experiment
 try:
     from fjm_cli.build.simulation import simulate
-except ImportError:  # versions before the module was renamed
-    from fjm_cli.simulate import simulate
+    from fjm_cli.io.config import load_experiment
+except ImportError:  # versions before the folders (issue 19)
+    from fjm_cli.config import load_experiment
+    try:
+        from fjm_cli.simulation import simulate
+    except ImportError:  # versions before the module was renamed
+        from fjm_cli.simulate import simulate
 import fjm_cli
 exp = load_experiment(sys.argv[1])
 simulate(exp, record=False)

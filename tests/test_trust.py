@@ -519,7 +519,7 @@ def test_provenance_never_records_a_users_commit_as_fjms(tmp_path: Path) -> None
 
     repo = tmp_path / "user-project"
     shutil.copytree(
-        Path(provenance.__file__).parent, repo / "lib" / "fjm_cli",
+        Path(provenance.__file__).parent.parent, repo / "lib" / "fjm_cli",
         ignore=shutil.ignore_patterns("__pycache__", "configs"),
     )  # fmt: skip
     (repo / "lib" / "pyproject.toml").write_text('[project]\nname = "their-app"\n')
