@@ -30,7 +30,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from fjm_cli.io.config import load_experiment
 from fjm_cli.core.reference import evaluate
-from fjm_cli.build.simulation import build
+from fjm_cli.sim.simulation import build
 exp = load_experiment(sys.argv[1])
 loop = build(exp)
 T = exp.simulation.duration
@@ -50,7 +50,7 @@ print(json.dumps({"wall": wall, "itae": float(sol.y[-1, -1]), "nfev": int(sol.nf
 TIMER = r"""
 import json, statistics, sys, time
 try:
-    from fjm_cli.build.simulation import simulate
+    from fjm_cli.sim.simulation import simulate
     from fjm_cli.io.config import load_experiment
 except ImportError:  # versions before the folders (issue 19)
     from fjm_cli.config import load_experiment
@@ -118,8 +118,8 @@ def time_versions(baseline: str, rounds: int = 3) -> dict | None:
 
 def time_compiled(repeats: int = 7) -> tuple[float, float, float]:
     """(best, median, ITAE) of ``repeats`` runs after a warm-up."""
-    from fjm_cli.build.simulation import simulate
     from fjm_cli.io.config import load_experiment
+    from fjm_cli.sim.simulation import simulate
 
     exp = load_experiment(CONFIG)
     simulate(exp)  # compile / load the cache
@@ -146,8 +146,8 @@ CHAIN_RUNS = (
 
 def best_time(path: str, sets: list[str], repeats: int = 5) -> tuple[float, int, str]:
     """(best wall time, steps completed, status) of simulate(record=False), after a warm-up."""
-    from fjm_cli.build.simulation import simulate
     from fjm_cli.io.config import load_experiment
+    from fjm_cli.sim.simulation import simulate
 
     exp = load_experiment(ROOT / path, sets)
     simulate(exp, record=False)
@@ -210,7 +210,7 @@ def time_plugin(rounds: int = 5) -> dict:
 
 def time_first_runs() -> dict:
     """In fresh numba caches: the first ``fjm run configs/paper/cnn.yaml`` without and after
-    ``python -m fjm_cli.build.warm`` (what ``make install`` runs), and the compile time of every
+    ``python -m fjm_cli.sim.warm`` (what ``make install`` runs), and the compile time of every
     kind (warm, one process, so the kinds compiled later reuse the shared pieces)."""
     import tempfile
 
@@ -231,7 +231,7 @@ def time_first_runs() -> dict:
         cold_s = first_run(cold)
         t0 = time.perf_counter()
         out = subprocess.run(
-            [sys.executable, "-c", "import json; from fjm_cli.build.warm import warm; "
+            [sys.executable, "-c", "import json; from fjm_cli.sim.warm import warm; "
              "print(json.dumps(warm(1)))"],
             env={**os.environ, "FJM_CACHE_DIR": warm_dir}, capture_output=True, text=True,
             check=True,
@@ -243,7 +243,7 @@ def time_first_runs() -> dict:
         print(f"compile {name}: {secs:.1f} s")
     print(
         f"first fjm run configs/paper/cnn.yaml: {cold_s:.1f} s without warming, {warm_s:.2f} s "
-        f"after python -m fjm_cli.build.warm ({install_s:.0f} s at install; target <= 3 s: "
+        f"after python -m fjm_cli.sim.warm ({install_s:.0f} s at install; target <= 3 s: "
         f"{warm_s <= 3.0})"
     )
     return {"first_run_cold_s": cold_s, "first_run_warm_s": warm_s, "warm_s": install_s,

@@ -27,10 +27,10 @@ def simd_mix() -> dict[str, int]:
 
     from numba import njit
 
-    from fjm_cli.build import batch
     from fjm_cli.core.jit import HAS_NOALIAS
     from fjm_cli.io.config import validate
     from fjm_cli.loops.batched import batch_run, new_work
+    from fjm_cli.sim import batch
 
     opts = {"noalias": True} if HAS_NOALIAS else {}
     fresh = njit(error_model="numpy", _nrt=False, **opts)(batch_run.py_func)
@@ -51,7 +51,7 @@ def simd_mix() -> dict[str, int]:
 
 
 def main() -> None:
-    from fjm_cli.build.simulation import simulate
+    from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.sweep import run_sweep
 
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))

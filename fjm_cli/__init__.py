@@ -8,7 +8,7 @@ The package is a house of parts; each folder imports only the ones before it:
 - ``loops``: the closed loops (single link, chain, batched);
 - ``io``: the experiment file (models, safe YAML, loading, ``--set``), the registry of
   controller kinds, traces, results, atomic files, provenance;
-- ``build``: an experiment file made into a loop and run (``simulate``), batches, warm-up;
+- ``sim``: an experiment file made into a loop and run (``simulate``), batches, warm-up;
 - ``studies``: runs, sweeps, the tuner, the robust study, scenarios, collect;
 - ``viz``: figures; ``cli``: the ``fjm`` command.
 
@@ -28,10 +28,10 @@ __all__ = ["Param", "SimResult", "__version__", "compare", "read_trace", "simula
 
 if TYPE_CHECKING:
     from fjm_cli.api import compare, sweep
-    from fjm_cli.build.simulation import simulate
     from fjm_cli.controllers.plugin import Param
     from fjm_cli.io.result import SimResult
     from fjm_cli.io.trace import read_trace
+    from fjm_cli.sim.simulation import simulate
 
 
 def __dir__() -> list[str]:
@@ -40,7 +40,7 @@ def __dir__() -> list[str]:
 
 def __getattr__(name: str) -> Any:  # lazy: `import fjm_cli` loads neither numba nor pydantic
     if name == "simulate":
-        from fjm_cli.build.simulation import simulate
+        from fjm_cli.sim.simulation import simulate
 
         return simulate
     if name in {"compare", "sweep"}:

@@ -22,8 +22,8 @@ def compare(
     indexed by experiment name. Nothing is written."""
     import pandas as pd
 
-    from fjm_cli.build.simulation import simulate
     from fjm_cli.io.config import load_experiment, validate
+    from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.runs import check_comparable, rows_of, table
 
     exps = []

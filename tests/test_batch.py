@@ -8,10 +8,10 @@ import pytest
 from conftest import PAPER_CNN, short
 from typer.testing import CliRunner
 
-from fjm_cli.build import batch
-from fjm_cli.build.simulation import simulate
 from fjm_cli.cli.main import app
 from fjm_cli.io.config import validate
+from fjm_cli.sim import batch
+from fjm_cli.sim.simulation import simulate
 
 
 def varied(

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from fjm_cli.build.batch import batch_key
 from fjm_cli.cli.main import app
 from fjm_cli.io.config import ExperimentError, validate
+from fjm_cli.sim.batch import batch_key
 
 runner = CliRunner()
 pos = st.floats(0.3, 3.0)

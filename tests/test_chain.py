@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fjm_cli.build.simulation import build, simulate
 from fjm_cli.plants import chain as ch
+from fjm_cli.sim.simulation import build, simulate
 
 RNG = np.random.default_rng(7)
 

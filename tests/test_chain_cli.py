@@ -12,8 +12,8 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from fjm_cli.build.simulation import simulate
 from fjm_cli.cli.main import app
+from fjm_cli.sim.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

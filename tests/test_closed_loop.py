@@ -6,12 +6,12 @@ import pytest
 from conftest import short
 from scipy.integrate import solve_ivp
 
-from fjm_cli.build.simulation import build, simulate
 from fjm_cli.core import metrics as mt
 from fjm_cli.core import reference as rf
 from fjm_cli.core.integrator import rk4_step
 from fjm_cli.io.config import validate
 from fjm_cli.loops import single_link as cl
+from fjm_cli.sim.simulation import build, simulate
 
 
 def _run_loop(exp: dict, duration: float, dt: float) -> np.ndarray:
@@ -223,7 +223,7 @@ def test_compiled_loop_is_the_generic_rk4_step_of_the_rhs(experiment):
 def test_chunked_run_records_the_same_rows_as_one_chunk(monkeypatch):
     """simulate() runs the loop in chunks (for progress); a record interval that does not divide
     the chunk length must not shift or drop rows."""
-    from fjm_cli.build import simulation as sm
+    from fjm_cli.sim import simulation as sm
 
     exp = {"simulation": {"duration": 0.5, "steady_state_from": 0.25, "record_every": 7}}
     monkeypatch.setattr(sm, "CHUNK_STEPS", 1000)

@@ -13,8 +13,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from fjm_cli import controllers as ctl
-from fjm_cli.build.simulation import build, simulate
 from fjm_cli.io.config import validate
+from fjm_cli.sim.simulation import build, simulate
 
 
 def experiment(controller: dict, duration: float, plant: dict | None = None, **sim) -> dict:

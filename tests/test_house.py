@@ -10,7 +10,7 @@ import fjm_cli
 
 ROOT = Path(fjm_cli.__file__).resolve().parent
 NUMERICAL = ("core", "plants", "controllers", "loops")
-ABOVE = ("io", "build", "studies", "viz", "cli", "api")
+ABOVE = ("io", "sim", "studies", "viz", "cli", "api")
 
 
 def _module(path: Path) -> str:

@@ -35,7 +35,7 @@ def test_editing_a_core_file_in_a_copy_changes_the_result(tmp_path):
     shutil.copytree(PACKAGE, tmp_path / "fjm_cli", ignore=shutil.ignore_patterns("__pycache__"))
     env = {**os.environ, "PYTHONPATH": str(tmp_path), "FJM_CACHE_DIR": str(tmp_path / "cache")}
     code = (
-        "from fjm_cli.build.simulation import simulate\n"
+        "from fjm_cli.sim.simulation import simulate\n"
         "r = simulate({'simulation': {'duration': 0.05, 'steady_state_from': 0.0}})\n"
         "import fjm_cli; print(fjm_cli.__file__); print(r['W1_norm'][-1])"
     )

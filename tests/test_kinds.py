@@ -30,7 +30,7 @@ def test_every_kind_of_the_experiment_file_is_registered_once() -> None:
 def test_an_unknown_kind_is_an_error_not_a_free_response() -> None:
     with pytest.raises(ValueError, match="unknown; choose from neural"):
         kinds.get("bogus")
-    from fjm_cli.build.simulation import build_controller
+    from fjm_cli.sim.simulation import build_controller
 
     exp = validate({"controller": {"kind": "none"}})
     fake = exp.model_copy(update={"controller": exp.controller.model_copy()})

@@ -3,8 +3,8 @@
 import numpy as np
 from conftest import PAPER_CNN, short
 
-from fjm_cli.build.simulation import simulate
 from fjm_cli.io.trace import provenance, read_trace, write_trace
+from fjm_cli.sim.simulation import simulate
 
 
 def test_round_trip(tmp_path):

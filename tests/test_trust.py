@@ -563,7 +563,7 @@ def test_list_shows_every_shipped_name_with_its_description() -> None:
 
 def test_warm_is_a_command_and_its_help_compiles_nothing(tmp_path: Path) -> None:
     env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-m", "fjm_cli.build.warm", "--help"], env=env,
+    out = subprocess.run([sys.executable, "-m", "fjm_cli.sim.warm", "--help"], env=env,
                          capture_output=True, text=True)  # fmt: skip
     assert out.returncode == 0 and "kinds" in out.stdout
     assert not (tmp_path / "cache").exists()  # nothing compiled

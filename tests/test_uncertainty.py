@@ -12,11 +12,11 @@ import pytest
 from conftest import LIU_RBF, PAPER_CNN, short
 from scipy.integrate import solve_ivp
 
-from fjm_cli.build import uncertainty as unc
-from fjm_cli.build.simulation import build, simulate
 from fjm_cli.io.config import ExperimentError, validate
 from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.plants.uncertainty import plant_at, torques_at
+from fjm_cli.sim import uncertainty as unc
+from fjm_cli.sim.simulation import build, simulate
 
 P0 = PlantParams(1.35e-3, 0.216, 0.2, 0.02, 9.8, 7.47)
 
@@ -245,8 +245,8 @@ def test_streamed_random_signals_are_the_held_signals_chunk_by_chunk():
     with pytest.raises(ValueError, match="out of order"):
         unc.HeldStream(exp).rows(5, 10)
     # the streamed run equals the loop on the whole array
-    from fjm_cli.build.simulation import build
     from fjm_cli.core import metrics as mt
+    from fjm_cli.sim.simulation import build
 
     loop = build(exp)
     z, n = loop.z0.copy(), exp.simulation.n_steps

@@ -58,10 +58,10 @@ def compare(
 
     Example: fjm compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml --gate itae
     """
-    from fjm_cli.build.simulation import check_memory, simulate
     from fjm_cli.core.metrics import METRIC_KEYS
     from fjm_cli.io.atomic import staged_dir
     from fjm_cli.io.config import load_experiment, read_raw
+    from fjm_cli.sim.simulation import check_memory, simulate
     from fjm_cli.studies.runs import check_comparable, rows_of, table, write_comparison
     from fjm_cli.studies.runs import gate as gate_check
 

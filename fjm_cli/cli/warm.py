@@ -25,7 +25,7 @@ def warm(
 
     Example: fjm warm neural
     """
-    from fjm_cli.build.warm import run, select
+    from fjm_cli.sim.warm import run, select
 
     try:
         names = select(kinds or [])

@@ -8,7 +8,7 @@ is an error, never tau = 0. A new built-in kind is a pydantic model in
 entry here; a user's controller needs none of that (``fjm_cli.controllers.plugin``).
 
 Builders are named as ``module:function`` and imported when first called: the registry belongs
-to the experiment file's layer, and the builders to the layer above it (``fjm_cli.build``),
+to the experiment file's layer, and the builders to the layer above it (``fjm_cli.sim``),
 which imports this one.
 """
 
@@ -36,7 +36,7 @@ class Kind:
     grid_second: str | None = None  # the robust study's second grid axis (after the gains)
     grid: bool = False  # the robust study sweeps its gains
     sized: bool = False  # it has a network whose size the robust study sweeps
-    batched: bool = False  # fjm_cli.build.batch may run it in the batched loop
+    batched: bool = False  # fjm_cli.sim.batch may run it in the batched loop
     warm: dict[str, Any] | None = None  # a controller section that compiles it (None: none)
     residuals: bool = False  # it records f1/f2_true and _hat (the robust study's learning)
     doc: str = ""
@@ -47,8 +47,8 @@ def _net(c: dict[str, Any]) -> str:
 
 
 def _simulation(name: str) -> Callable:
-    """The builder ``name`` of ``fjm_cli.build.simulation``, imported when first called."""
-    where = "fjm_cli.build.simulation"
+    """The builder ``name`` of ``fjm_cli.sim.simulation``, imported when first called."""
+    where = "fjm_cli.sim.simulation"
 
     def call(*args: Any) -> tuple:
         return getattr(import_module(where), name)(*args)

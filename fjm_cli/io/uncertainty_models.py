@@ -1,5 +1,5 @@
 """The pydantic models of the uncertainty section: what acts on the plant that the controller
-does not know (``fjm_cli.build.uncertainty`` turns them into the loop's arrays).
+does not know (``fjm_cli.sim.uncertainty`` turns them into the loop's arrays).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ for the compiled loop:
 Steps are evaluated at the step's start time, so an event lands on a step boundary (the first
 t_k >= its time) instead of inside an RK4 stage. Random signals are drawn once per step from
 numpy generators seeded in the experiment, so they do not depend on --jobs or the executor
-(``fjm_cli.build.uncertainty`` makes these arrays from an experiment file).
+(``fjm_cli.sim.uncertainty`` makes these arrays from an experiment file).
 """
 
 from __future__ import annotations

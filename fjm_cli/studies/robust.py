@@ -89,8 +89,8 @@ def _explained(true, est) -> tuple[float, float]:
 
 
 def _run(task: tuple[str, str, str, list, list]) -> dict[str, Any]:
-    from fjm_cli.build.simulation import simulate
     from fjm_cli.io.config import load_experiment
+    from fjm_cli.sim.simulation import simulate
 
     controller, group, case, overlays, overrides = task
     exp = load_experiment(controller, overrides, overlays)

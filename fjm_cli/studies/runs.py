@@ -13,12 +13,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fjm_cli.build.simulation import ProgressFn, n_signals, record_rows, simulate
 from fjm_cli.core.metrics import METRIC_KEYS
 from fjm_cli.io.atomic import json_text, staged_dir, write_text
 from fjm_cli.io.config import Experiment, dump_yaml
 from fjm_cli.io.result import SimResult
 from fjm_cli.io.trace import TraceWriter, check_space, estimate_bytes, write_trace
+from fjm_cli.sim.simulation import ProgressFn, n_signals, record_rows, simulate
 
 TRACE, METRICS, CONFIG = "trace.h5", "metrics.json", "config.yaml"
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fjm_cli.build.simulation import simulate
 from fjm_cli.io.atomic import staged_dir, write_text
 from fjm_cli.io.config import load_experiment
+from fjm_cli.sim.simulation import simulate
 from fjm_cli.studies.runs import check_comparable, to_csv, to_markdown, write_comparison
 
 COLUMNS = (

@@ -311,7 +311,7 @@ def run_point(
     trace_dir: str | None,
 ) -> dict[str, Any]:
     """Compute one point; never raises. Returns its row (without the swept columns)."""
-    from fjm_cli.build.simulation import simulate
+    from fjm_cli.sim.simulation import simulate
 
     log = os.environ.get("FJM_SWEEP_LOG")
     if log:  # audit trail of computed points (used by the resume test)
@@ -342,9 +342,9 @@ def run_points(
     values: list[tuple[Any, ...]],
     source: str,
 ) -> list[dict[str, Any]]:
-    """Compute a batch of points (``fjm_cli.build.batch``: those sharing the batched loop's
+    """Compute a batch of points (``fjm_cli.sim.batch``: those sharing the batched loop's
     structure in one vectorised loop, the others one by one); never raises. Returns their rows."""
-    from fjm_cli.build.batch import run_many
+    from fjm_cli.sim.batch import run_many
 
     if len(indices) == 1:  # one point: the scalar loop, as before batches
         return [run_point(base, spec, indices[0], values[0], source, None)]
@@ -371,7 +371,7 @@ def run_points(
 
 def batch_size(n_todo: int, workers: int) -> int:
     """Points per unit of work: up to batch.MAX_BATCH, but at least two units per worker."""
-    from fjm_cli.build.batch import MAX_BATCH
+    from fjm_cli.sim.batch import MAX_BATCH
 
     return max(1, min(MAX_BATCH, n_todo // (2 * max(1, workers))))
 
@@ -585,7 +585,7 @@ def _exit_with_parent(parent: int, period: float = 0.5) -> None:
 
 def _warm_up(parent: int | None = None) -> None:
     """In a pool worker: exit with the parent, and load the compiled loop (numba cache)."""
-    from fjm_cli.build.simulation import simulate
+    from fjm_cli.sim.simulation import simulate
 
     if parent is not None:
         _exit_with_parent(parent)

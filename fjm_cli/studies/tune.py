@@ -665,7 +665,7 @@ def report(folders: list[Path], sweep: Path | None = None) -> str:
     """Markdown: per tuned controller, its file's gains against the tuned gains (and, for the
     paper's controller, the best point of a gain sweep), with ITAE, max_ss_error and
     tau_variation of each."""
-    from fjm_cli.build.simulation import simulate
+    from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.sweep import read_results
 
     head = ["controller", "gains", "k1", "k2", "k3", "k4", "itae", "max_ss_error", "tau_variation"]

@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 
 from fjm_cli.core import metrics as mt
+from fjm_cli.io.config import Experiment, NeuralController, PlantConfig, SineReference
 from fjm_cli.loops.batched import BatchParams, batch_run, new_work
 from fjm_cli.loops.rk4 import DIVERGED
-from fjm_cli.io.config import Experiment, NeuralController, PlantConfig, SineReference
-from fjm_cli.build.simulation import build, simulate
-from fjm_cli.build.uncertainty import param_terms
+from fjm_cli.sim.simulation import build, simulate
+from fjm_cli.sim.uncertainty import param_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
 

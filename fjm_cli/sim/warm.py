@@ -1,6 +1,6 @@
 """Compile every shipped kind into numba's cache, so that no first run waits for the compiler.
 
-``python -m fjm_cli.build.warm`` (``make install`` runs it) runs a few steps of one experiment per
+``python -m fjm_cli.sim.warm`` (``make install`` runs it) runs a few steps of one experiment per
 plant and controller kind, and a small batch of the batched loop, each in its own process
 (two at a time). The cache is keyed on the core sources (``fjm_cli.core.jit``), so the compiled
 code is never stale: an edit of a core file compiles afresh at the next run. Prints the
@@ -47,12 +47,12 @@ def compile_kind(name: str) -> tuple[str, float]:
     t0 = time.perf_counter()
     sim = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
     if name == BATCH:
-        from fjm_cli.build.batch import run_batch
         from fjm_cli.io.config import validate
+        from fjm_cli.sim.batch import run_batch
 
         run_batch([validate({"name": f"p{i}", "simulation": sim}) for i in range(2)])
     else:
-        from fjm_cli.build.simulation import simulate
+        from fjm_cli.sim.simulation import simulate
 
         simulate({**KINDS[name], "simulation": sim})
     return name, time.perf_counter() - t0
@@ -88,7 +88,8 @@ def select(wanted: list[str]) -> list[str]:
 
 
 def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
-    from fjm_cli.core import jit as _jit  # (only its cache folder: warm defines no compiled function)
+    # (only its cache folder: warm defines no compiled function)
+    from fjm_cli.core import jit as _jit
 
     jobs = min(jobs, os.cpu_count() or 1)
     what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
@@ -105,7 +106,7 @@ def main() -> None:
     import argparse
 
     ap = argparse.ArgumentParser(
-        prog="python -m fjm_cli.build.warm",
+        prog="python -m fjm_cli.sim.warm",
         description="Compile fjm's loops into numba's cache, so that no first run waits for the "
         "compiler (the same as fjm warm).",
     )

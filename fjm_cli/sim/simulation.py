@@ -10,16 +10,12 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from fjm_cli.core import approximators as ap
-from fjm_cli.plants import chain
-from fjm_cli.controllers import chain as cc
 from fjm_cli import controllers as ctl
+from fjm_cli.controllers import chain as cc
+from fjm_cli.controllers.backstepping import Adaptation, Gains
+from fjm_cli.core import approximators as ap
 from fjm_cli.core import metrics as mt
 from fjm_cli.core import reference as rf
-from fjm_cli.build import uncertainty as unc
-from fjm_cli.loops.chain import ChainSystem
-from fjm_cli.loops.rk4 import DIVERGED
-from fjm_cli.loops.single_link import LoopModel, LoopSystem, signals_of
 from fjm_cli.io.config import (
     ChebyshevConfig,
     ExactController,
@@ -36,9 +32,13 @@ from fjm_cli.io.config import (
     load_experiment,
     validate,
 )
-from fjm_cli.controllers.backstepping import Adaptation, Gains
-from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.io.result import SimResult
+from fjm_cli.loops.chain import ChainSystem
+from fjm_cli.loops.rk4 import DIVERGED
+from fjm_cli.loops.single_link import LoopModel, LoopSystem, signals_of
+from fjm_cli.plants import chain
+from fjm_cli.plants.single_link import PlantParams
+from fjm_cli.sim import uncertainty as unc
 
 ProgressFn = Callable[[int, int], None]  # (steps done, steps total)
 CHUNK_STEPS = 25_000
