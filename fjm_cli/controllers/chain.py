@@ -73,6 +73,33 @@ class PDChainCtl(NamedTuple):
     tau: np.ndarray  # scratch (n,)
 
 
+class JointLaw(NamedTuple):
+    """The model-neural law's values per joint (``model_neural_chain_law``), each (n,)."""
+
+    tau: np.ndarray  # the commanded torque
+    v: np.ndarray  # the motor acceleration the law asks for
+    n1: np.ndarray  # the link-side network's output
+    n2: np.ndarray  # the motor-side network's output
+    pp: np.ndarray  # phi' phi
+    e2: np.ndarray
+    e4: np.ndarray
+    e3: np.ndarray
+    x2d: np.ndarray
+    X3d: np.ndarray
+    X4d: np.ndarray
+    dX3d: np.ndarray  # the known parts of the derivatives of X3d and X4d
+    dX4d: np.ndarray
+    a_hat: np.ndarray  # the link acceleration estimate A + f1_hat
+    ddf1: np.ndarray  # the link residual filter's second derivative
+    df2: np.ndarray  # the motor residual filter's derivative
+    A: np.ndarray  # the known part of the link acceleration
+    in1: np.ndarray  # the link residual filter's input n1 + (a0 - A)
+
+    @classmethod
+    def zeros(cls, n: int) -> JointLaw:
+        return cls(*(np.zeros(n) for _ in cls._fields))
+
+
 class ModelNeuralChainCtl(NamedTuple):
     """Per joint: W1, W2 (nb each), the filters (f1, df1), f2 and J_hat."""
 
@@ -100,7 +127,7 @@ class ModelNeuralChainCtl(NamedTuple):
     phi: np.ndarray  # scratch (n, nb): each joint's basis
     zero: np.ndarray  # (n,) zeros: no torque in the nominal model's prediction
     a0: np.ndarray  # scratch (4n,): the nominal model's rates
-    law: np.ndarray  # scratch (n, 18): the law's values per joint (model_neural_chain_law)
+    law: JointLaw  # scratch: the law's values per joint (model_neural_chain_law)
 
 
 NEURAL_BLOCK = 3  # networks per joint (plus alpha_hat)
@@ -250,9 +277,6 @@ def pd_chain_record(c: PDChainCtl, z, dz, xm, R, links, tau, dl, dm, rec, row, c
 
 
 # --------------------------------------------------------------------------- model-neural
-# columns of ModelNeuralChainCtl.law
-L_TAU, L_V, L_N1, L_N2, L_PP, L_E2, L_E4, L_E3, L_X2D, L_X3D, L_X4D = range(11)
-L_DX3D, L_DX4D, L_AHAT, L_DDF1, L_DF2, L_A, L_IN1 = range(11, 18)
 
 
 @jit_loop
@@ -284,22 +308,22 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
             G += c.gb[j] * np.sin(w.phi[j])
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         A = b0 * (xm[4 * i + 2] - xm[4 * i]) - G / c.D0[i]
-        L[i, L_N1] = dot_at(z, o, c.phi[i])
-        L[i, L_N2] = dot_at(z, o + nb, c.phi[i])
-        L[i, L_PP] = pp
-        L[i, L_A] = A
-        L[i, L_IN1] = L[i, L_N1] + (c.a0[4 * i + 1] - A)
-        L[i, L_AHAT] = A + z[o + 2 * nb]
+        L.n1[i] = dot_at(z, o, c.phi[i])
+        L.n2[i] = dot_at(z, o + nb, c.phi[i])
+        L.pp[i] = pp
+        L.A[i] = A
+        L.in1[i] = L.n1[i] + (c.a0[4 * i + 1] - A)
+        L.a_hat[i] = A + z[o + 2 * nb]
     tf = c.tf
     for i in range(n):
         o = 4 * n + i * size
         f1, df1, f2, J_hat = z[o + 2 * nb], z[o + 2 * nb + 1], z[o + 2 * nb + 2], z[o + 2 * nb + 3]
-        ddf1 = (L[i, L_IN1] - f1 - 2.0 * tf * df1) / (tf * tf)  # both poles at -1/tf
-        df2 = (L[i, L_N2] - f2) / tf
+        ddf1 = (L.in1[i] - f1 - 2.0 * tf * df1) / (tf * tf)  # both poles at -1/tf
+        df2 = (L.n2[i] - f2) / tf
         g0 = g1 = g2 = 0.0  # G_i/D0_i and its first two time derivatives
         ddphi = 0.0
         for j in range(n):
-            ddphi += L[j, L_AHAT]
+            ddphi += L.a_hat[j]
             if j >= i:
                 s, cs = np.sin(w.phi[j]), np.cos(w.phi[j])
                 g0 += c.gb[j] * s
@@ -309,14 +333,14 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         x1, x2, x3, x4 = xm[4 * i], xm[4 * i + 1], xm[4 * i + 2], xm[4 * i + 3]
         v, e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d = model_neural_steps(
-            x1, x2, x3, x4, joint_ref(R, i), c.gains, b0, L[i, L_AHAT], g0, g1, g2, f1, df1,
+            x1, x2, x3, x4, joint_ref(R, i), c.gains, b0, L.a_hat[i], g0, g1, g2, f1, df1,
             ddf1, f2,
         )  # fmt: skip
         J_used = J_hat if c.adapt_J else c.nominal.links[ch.MOTOR_INERTIA, i]
-        L[i, L_TAU] = J_used * v - c.nominal.links[ch.STIFFNESS, i] * (x1 - x3)
-        L[i, L_V], L[i, L_E2], L[i, L_E4], L[i, L_E3] = v, e2, e4, e3
-        L[i, L_X2D], L[i, L_X3D], L[i, L_X4D] = x2d, X3d, X4d
-        L[i, L_DX3D], L[i, L_DX4D], L[i, L_DDF1], L[i, L_DF2] = dX3d, dX4d, ddf1, df2
+        L.tau[i] = J_used * v - c.nominal.links[ch.STIFFNESS, i] * (x1 - x3)
+        L.v[i], L.e2[i], L.e4[i], L.e3[i] = v, e2, e4, e3
+        L.x2d[i], L.X3d[i], L.X4d[i] = x2d, X3d, X4d
+        L.dX3d[i], L.dX4d[i], L.ddf1[i], L.df2[i] = dX3d, dX4d, ddf1, df2
 
 
 @jit_inline
@@ -327,10 +351,10 @@ def model_neural_chain_control(c: ModelNeuralChainCtl, z, xm, R, dz, tau_cmd) ->
     size = 2 * nb + 4
     for i in range(n):
         model_neural_rates(
-            c, z, dz, 4 * n + i * size, c.phi[i], L[i, L_PP], L[i, L_E2], L[i, L_E4],
-            L[i, L_V], L[i, L_DDF1], L[i, L_DF2],
+            c, z, dz, 4 * n + i * size, c.phi[i], L.pp[i], L.e2[i], L.e4[i],
+            L.v[i], L.ddf1[i], L.df2[i],
         )  # fmt: skip
-        tau_cmd[i] = L[i, L_TAU]
+        tau_cmd[i] = L.tau[i]
 
 
 @jit
@@ -359,9 +383,9 @@ def model_neural_chain_record(
         k0 = c.nominal.links[ch.STIFFNESS, i]
         f2_true = b0 * (dz[4 * i + 3] - (k0 * (z[4 * i] - z[4 * i + 2]) + tau[i]) / J_used)
         vals = (
-            L[i, L_E2], L[i, L_E3], L[i, L_E4], L[i, L_X2D], L[i, L_X3D], L[i, L_X4D],
-            L[i, L_DX3D], L[i, L_DX4D], L[i, L_AHAT], L[i, L_N1], z[f], f1_true, L[i, L_N2],
-            z[f + 2], f2_true, L[i, L_V], J_used, norm_at(z, o, nb), norm_at(z, o + nb, nb),
+            L.e2[i], L.e3[i], L.e4[i], L.x2d[i], L.X3d[i], L.X4d[i],
+            L.dX3d[i], L.dX4d[i], L.a_hat[i], L.n1[i], z[f], f1_true, L.n2[i],
+            z[f + 2], f2_true, L.v[i], J_used, norm_at(z, o, nb), norm_at(z, o + nb, nb),
         )  # fmt: skip
         for s in range(len(vals)):
             rec[row, col + s * n + i] = vals[s]

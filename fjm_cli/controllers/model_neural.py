@@ -90,8 +90,29 @@ def model_neural_steps(
     return v, e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d
 
 
+class ModelNeuralLaw(NamedTuple):
+    """What ``model_neural_law`` gives: the torque and the law's intermediate values."""
+
+    tau: float
+    v: float  # the motor acceleration the law asks for
+    n1: float  # the link-side network's output
+    n2: float  # the motor-side network's output
+    pp: float  # phi' phi
+    e2: float
+    e4: float
+    e3: float
+    x2d: float
+    X3d: float
+    X4d: float
+    dX3d: float  # the known parts of the derivatives of X3d and X4d
+    dX4d: float
+    a_hat: float  # the link acceleration estimate
+    ddf1: float  # the link residual filter's second derivative
+    df2: float  # the motor residual filter's derivative
+
+
 @jit
-def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
+def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> ModelNeuralLaw:
     """The nominal-model backstepping (README, "model-neural"). With A(x) = b0 (x3 - x1)
     - c0 sin x1 the nominal link acceleration and f1_hat the filtered link residual,
     a_hat = A + f1_hat estimates the link acceleration. Steps:
@@ -103,8 +124,7 @@ def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
     where the known derivatives use a_hat for dx2/dt and the filter states for the
     derivatives of f1_hat, so no network is differentiated.
 
-    Returns (tau, v, n1, n2, pp, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat, f1f'',
-    df2f); c.phi holds phi(u)."""
+    Returns a ``ModelNeuralLaw``; c.phi holds phi(u)."""
     g = c.gains
     b0, c0 = c.b0, c.c0
     nb = c.nb
@@ -132,7 +152,9 @@ def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> tuple:
     )
     J_used = J_hat if c.adapt_J else c.J0
     tau = J_used * v - c.k0 * (x1 - x3)
-    return (tau, v, n1, n2, pp, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat, ddf1, df2)
+    return ModelNeuralLaw(
+        tau, v, n1, n2, pp, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat, ddf1, df2
+    )
 
 
 @jit
@@ -148,10 +170,9 @@ def inertia_rate(c: ModelNeuralCtl, J_hat: float, e4: float, v: float) -> float:
 
 @jit_inline
 def model_neural_control(c: ModelNeuralCtl, z, xm, r, dz) -> float:
-    out = model_neural_law(c, z, xm, r)
-    tau, v, pp, e2, e4, ddf1, df2 = out[0], out[1], out[4], out[5], out[6], out[14], out[15]
-    model_neural_rates(c, z, dz, 4, c.phi, pp, e2, e4, v, ddf1, df2)
-    return tau
+    law = model_neural_law(c, z, xm, r)
+    model_neural_rates(c, z, dz, 4, c.phi, law.pp, law.e2, law.e4, law.v, law.ddf1, law.df2)
+    return law.tau
 
 
 @jit_inline
@@ -174,8 +195,7 @@ def model_neural_rates(c, z, dz, o: int, phi, pp, e2, e4, v, ddf1, df2) -> None:
 def model_neural_record(c: ModelNeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     nb = c.nb
     o = 4 + 2 * nb
-    out = model_neural_law(c, z, xm, r)
-    _, v, n1, n2, _, e2, e4, e3, x2d, X3d, X4d, dX3d, dX4d, a_hat = out[:14]
+    law = model_neural_law(c, z, xm, r)
     x1, x3 = z[0], z[2]
     # the residuals the networks should learn, from the true plant (eq. 1) and its model
     a_true = (
@@ -186,8 +206,9 @@ def model_neural_record(c: ModelNeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor
     dx4_true = (p.stiffness * (x1 - x3) + tau + d_motor) / p.motor_inertia
     f2_true = c.b0 * (dx4_true - (c.k0 * (x1 - x3) + tau) / J_used)  # in e4's units
     vals = (
-        e2, e3, e4, x2d, X3d, X4d, dX3d, dX4d, a_hat, n1, z[o], f1_true, n2, z[o + 2], f2_true,
-        v, J_used, norm_at(z, 4, nb), norm_at(z, 4 + nb, nb),
+        law.e2, law.e3, law.e4, law.x2d, law.X3d, law.X4d, law.dX3d, law.dX4d, law.a_hat,
+        law.n1, z[o], f1_true, law.n2, z[o + 2], f2_true, law.v, J_used, norm_at(z, 4, nb),
+        norm_at(z, 4 + nb, nb),
     )  # fmt: skip
     for j in range(len(vals)):
         rec[row, col + j] = vals[j]

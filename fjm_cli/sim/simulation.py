@@ -203,7 +203,7 @@ def model_neural_chain_part(c: ModelNeuralController, exp: Experiment, plant: ch
         sigma=c.adaptation.sigma, tf=c.filter_time, adapt_J=ai is not None,
         J_gain=ai.gain if ai else 0.0, J_min=ai.lower if ai else 0.0,
         J_max=ai.upper if ai else 0.0, u=np.zeros(ap.N_INPUTS), phi=np.zeros((n, nb)),
-        zero=np.zeros(n), a0=np.zeros(4 * n), law=np.zeros((n, 18)),
+        zero=np.zeros(n), a0=np.zeros(4 * n), law=cc.JointLaw.zeros(n),
     )  # fmt: skip
     z0 = np.zeros((n, 2 * nb + 4))
     J = links[chain.MOTOR_INERTIA]
