@@ -1,4 +1,4 @@
-"""The n-link chain (fjm_cli.plants.chain, chain_loop, chain_controllers) against mathematics anyone
+"""The n-link chain (plants.chain, loops.chain, controllers.chain) against mathematics anyone
 can check: Lagrange's equations, energy, the skew identity, solve_ivp, and the single link."""
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ D = inertia + mass com_distance^2 and l = com_distance.
 
 Nothing here allocates: the loop passes its scratch arrays in (``ChainWork``). The pieces of
 the right-hand side are inlined into the loop (``jit_inline``): as calls they cost about a
-third of a two-link run without a controller (measured). ``chain_loop`` weighs this against
+third of a two-link run without a controller (measured). ``fjm_cli.loops.chain`` weighs this against
 compile time: inlined everywhere, a kind took up to 214 s to compile (model-neural).
 """
 
