@@ -2,7 +2,7 @@
 
 The tableau is held as named constants and checked on import. ``rk4_step`` is the pure generic
 step for any ``f(t, y)``, built from ``stage_state`` and ``combine``. The compiled closed loop
-(``loops.rk4.run_steps``) applies the same tableau written inline, using that A is
+(``loops.rk4._run_steps``) applies the same tableau written inline, using that A is
 subdiagonal (checked here) to accumulate the stages as they come: numba cannot cache a compiled
 function that takes another compiled function as an argument.
 """
@@ -48,7 +48,7 @@ def _check_tableau() -> None:
     bad = {k: v for k, v in res.items() if abs(v) > 1e-14}
     if bad or np.any(np.triu(RK4_A) != 0.0):
         raise AssertionError(f"RK4 tableau is inconsistent: {bad}")
-    if np.any(np.tril(RK4_A, -2) != 0.0):  # loops.rk4.run_steps uses A[s, s-1] alone
+    if np.any(np.tril(RK4_A, -2) != 0.0):  # loops.rk4._run_steps uses A[s, s-1] alone
         raise AssertionError("RK4 tableau: A must be non-zero on its subdiagonal only")
 
 

@@ -54,7 +54,7 @@ jit = njit(cache=True, error_model="numpy")
 # below too), at the price of a longer first compilation.
 jit_inline = njit(cache=True, error_model="numpy", inline="always")
 
-# The RK4 loop (loops.rk4.run_steps) and everything it calls: compiled without numba's
+# The RK4 loop (loops.rk4._run_steps) and everything it calls: compiled without numba's
 # reference-counted memory management (NRT). Arrays then come in without a meminfo and no call
 # in the loop touches an atomic reference count; with NRT those counts took about 60 % of the
 # loop's time (perf, measured), even with the right-hand side inlined. The price: nothing called

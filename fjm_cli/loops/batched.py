@@ -6,7 +6,7 @@ controller with the same network kind and basis size, the same dt and number of 
 same number of reference terms, the same kinds of time-varying parameters and no other
 ``uncertainty:``); every parameter may differ. The state
 is Z[i, b] (state i of point b), with the points as the innermost, contiguous axis, and every
-operation of ``loops.rk4.run_steps`` is written as a loop over b in the same order of
+operation of ``loops.rk4._run_steps`` is written as a loop over b in the same order of
 floating-point operations as the scalar loop, so that each point's result equals its scalar
 run to the last bit (``tests/test_batch.py``) and the compiler can vectorise across points.
 Transcendentals (the plant's sine, the RBF's exponential) have their own loops: without a

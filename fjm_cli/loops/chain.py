@@ -1,12 +1,12 @@
-"""The closed loop of the n-link chain, integrated by fixed-step RK4.
+"""The n-link chain's parts of the one RK4 loop (``fjm_cli.loops.rk4``).
 
-The same loop as ``fjm_cli.loops.single_link`` (the same tableau, stage reference, divergence test,
-record countdown and metrics), with every per-joint quantity an array over the joints:
+The loop, its tableau, stage reference, divergence test and record countdown are shared with
+the single link; here every per-joint quantity is an array over the joints:
 z = [joint 0 (q, q', theta, theta'), ..., joint n-1, the controller's states]. The
 controller is a part of ``fjm_cli.controllers.chain`` chosen at compile time by its type.
-The single link keeps its own parts (scalar, not arrays of one), so that its results stay what
-they were to the last bit; ``tests/test_chain.py`` checks that a chain of one link gives them
-to 1e-12.
+The single link keeps its own parts (scalars, not arrays of one), so that its results stay
+what they were to the last bit; ``tests/test_chain.py`` checks that a chain of one link gives
+them to 1e-12.
 
 What the controller does not know (``fjm_cli.plants.uncertainty``) acts per link and per joint:
 parameter terms with the link they act on, torque terms with their joint, per-step noise on
@@ -230,7 +230,7 @@ def chain_stage(t, t_step, k, z, r: int, m: ChainModel, c, u, hold: bool, w: Cha
     chain_loop_rhs(t, t_step, k, z, w.R[r], m, c, u, hold, w, dz)
 
 
-run_steps = rk4.register(ChainModel, chain_references, chain_first_stage, chain_stage)
+run_steps = rk4.loop(chain_references, chain_first_stage, chain_stage)  # the chain's RK4 loop
 
 
 def _no_terms() -> np.ndarray:

@@ -48,20 +48,6 @@ class Stepping(NamedTuple):
     bound: float  # divergence bound
 
 
-LOOPS: dict[type, Any] = {}
-
-
-def register(model: type, references: Any, observe: Any, rhs: Any) -> Any:
-    """Make ``model`` (a NamedTuple class) a plant family of the loop; returns its loop."""
-    LOOPS[model] = loop(references, observe, rhs)
-    return LOOPS[model]
-
-
-def run_steps(z, k_start, k_stop, m, c, u, w, st, rec, acc) -> tuple[int, int]:
-    """The loop of the plant family of ``m`` (see ``loop``)."""
-    return LOOPS[type(m)](z, k_start, k_stop, m, c, u, w, st, rec, acc)
-
-
 def _part(*args: Any) -> Any:
     raise TypeError("the RK4 loop runs only as a plant family's loop (rk4.loop)")
 

@@ -235,7 +235,7 @@ def stage_rhs(t, t_step, k, z, r, m: LoopModel, c, u: Uncertain, tau_hold, w: Sc
     closed_loop_rhs(t, t_step, k, z, r, m, c, u, tau_hold, w.xm, dz)
 
 
-run_steps = rk4.register(LoopModel, references, observe, stage_rhs)
+run_steps = rk4.loop(references, observe, stage_rhs)  # the single link's RK4 loop
 
 
 @dataclass
