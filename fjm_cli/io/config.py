@@ -71,6 +71,8 @@ from fjm_cli.io.uncertainty_models import (  # noqa: F401
     Disturbance,
     Disturbances,
     Drift,
+    Friction,
+    FrictionTerm,
     LinkUncertainty,
     MetricName,
     Noise,

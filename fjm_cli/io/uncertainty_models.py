@@ -122,6 +122,23 @@ class Noise(_Model):
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = Field(0, description="seed of the noise")
 
 
+class FrictionTerm(_Model):
+    """Friction on one equation of (1): the torque -(viscous v + coulomb tanh(v / velocity)),
+    v the link's or the motor's speed; the tanh keeps the right-hand side smooth."""
+
+    viscous: NonNegative = Field(0.0, description="viscous coefficient [N m s/rad]")
+    coulomb: NonNegative = Field(0.0, description="Coulomb level [N m]")
+    velocity: Positive = Field(0.01, description="v_s of tanh(v / v_s) [rad/s]")
+
+
+class Friction(_Model):
+    """Friction on the link and on the motor (of every joint of a chain; ``uncertainty.links``
+    adds a joint's own). No controller's nominal model knows it."""
+
+    link: FrictionTerm | None = None
+    motor: FrictionTerm | None = None
+
+
 PerJoint = Positive | Annotated[list[Positive], Field(min_length=1, max_length=MAX_LINKS)]
 
 
@@ -140,6 +157,7 @@ class LinkUncertainty(_Model):
 
     parameters: ParameterUncertainty = Field(default_factory=ParameterUncertainty)
     disturbances: Disturbances = Field(default_factory=Disturbances)
+    friction: Friction | None = None
 
 
 class Uncertainty(_Model):
@@ -149,6 +167,7 @@ class Uncertainty(_Model):
     disturbances: Disturbances = Field(default_factory=Disturbances)
     noise: Noise | None = None
     actuator: Actuator | None = None
+    friction: Friction | None = None
     links: Annotated[list[LinkUncertainty], Field(max_length=MAX_LINKS)] | None = Field(
         None, description="chain only: one item per link, its own parameter terms and torques"
     )

@@ -33,7 +33,7 @@ from fjm_cli.core.reference import (
 from fjm_cli.loops import rk4
 from fjm_cli.loops.rk4 import Stepping
 from fjm_cli.plants import chain as ch
-from fjm_cli.plants.uncertainty import _term
+from fjm_cli.plants.uncertainty import _term, friction_torque
 
 
 class ChainModel(NamedTuple):
@@ -54,6 +54,7 @@ class ChainUncertain(NamedTuple):
     torque_joint: np.ndarray  # (m,) the joint of each term
     held: np.ndarray  # (rows, 6n) or (0, 6n): noise on the 4n states, then (link, motor) per joint
     held_k0: int
+    friction: np.ndarray  # (m, 5) friction terms with their joint (``plants.uncertainty``)
 
 
 class ChainScratch(NamedTuple):
@@ -96,7 +97,8 @@ def stage_references(t: float, m: ChainModel, R: np.ndarray) -> None:
 
 @jit_inline
 def chain_measure(k: int, t: float, t_step: float, z, u: ChainUncertain, w: ChainScratch) -> None:
-    """w.xm = the measured state, w.d_link and w.d_motor = the disturbance torques at t."""
+    """w.xm = the measured state, w.d_link and w.d_motor = the torques at t besides the
+    springs, gravity and the motors' (disturbances and friction)."""
     n = w.act.shape[0]
     held = u.held
     if held.shape[0] > 0:
@@ -118,6 +120,12 @@ def chain_measure(k: int, t: float, t_step: float, z, u: ChainUncertain, w: Chai
             w.d_link[u.torque_joint[r]] += d
         else:
             w.d_motor[u.torque_joint[r]] += d
+    for r in range(u.friction.shape[0]):  # of the true speeds
+        j = int(u.friction[r, 0])
+        if u.friction[r, 1] == 0.0:
+            w.d_link[j] += friction_torque(u.friction, r, z[4 * j + 1])
+        else:
+            w.d_motor[j] += friction_torque(u.friction, r, z[4 * j + 3])
 
 
 @jit_inline
@@ -259,6 +267,7 @@ class ChainSystem:
     torque_joint: np.ndarray = field(default_factory=_no_index)
     held: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     held_k0: int = 0
+    friction: np.ndarray = field(default_factory=_no_terms)
     scratch: ChainScratch = field(init=False)
 
     def __post_init__(self) -> None:
@@ -298,7 +307,7 @@ class ChainSystem:
     def uncertain(self) -> ChainUncertain:
         return ChainUncertain(
             self.param_terms, self.param_link, self.torque_terms, self.torque_joint, self.held,
-            self.held_k0,
+            self.held_k0, self.friction,
         )  # fmt: skip
 
     def reference(self, t: float) -> np.ndarray:

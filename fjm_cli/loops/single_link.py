@@ -34,7 +34,7 @@ from fjm_cli.core.reference import (
 from fjm_cli.loops import rk4
 from fjm_cli.loops.rk4 import Stepping
 from fjm_cli.plants.single_link import PlantParams, plant_rhs
-from fjm_cli.plants.uncertainty import plant_at, torques_at
+from fjm_cli.plants.uncertainty import friction_at, plant_at, torques_at
 
 
 class LoopModel(NamedTuple):
@@ -56,6 +56,7 @@ class Uncertain(NamedTuple):
     torque_terms: np.ndarray  # (n, 5) disturbance torques
     held: np.ndarray  # (rows, 6) or (0, 6): per-step noise and random torques, from step k0
     held_k0: int  # the step of held[0] (the loop gets the rows of its chunk)
+    friction: np.ndarray  # (n, 5) friction terms, or (0, 5)
 
 
 class Scratch(NamedTuple):
@@ -112,10 +113,12 @@ def measure(
     torque_terms: np.ndarray,
     held: np.ndarray,
     k0: int,
+    friction: np.ndarray,
     xm: np.ndarray,
 ) -> tuple[float, float]:
     """xm = the state the controller sees (z[0:4] plus the noise held over step k, row k - k0
-    of ``held``); returns the disturbance torques (d_link, d_motor) at stage time t."""
+    of ``held``); returns the torques (d_link, d_motor) at stage time t that act on the plant
+    besides the spring, gravity and the motor's torque: disturbances and friction."""
     if held.shape[0] > 0:
         for i in range(4):
             xm[i] = z[i] + held[k - k0, i]
@@ -128,6 +131,10 @@ def measure(
         dl, dm = torques_at(t, t_step, torque_terms)
         d_link += dl
         d_motor += dm
+    if friction.shape[0] > 0:  # of the true speeds
+        fl, fm = friction_at(friction, z[1], z[3])
+        d_link += fl
+        d_motor += fm
     return d_link, d_motor
 
 
@@ -151,7 +158,7 @@ def closed_loop_rhs(
 
     ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns
     (tau, tau_cmd, d_link, d_motor)."""
-    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, xm)
+    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, u.friction, xm)
     tau_cmd = ctl.control(c, t, z, xm, r, dz)
     if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
         tau = tau_hold
@@ -250,6 +257,7 @@ class LoopSystem:
     torque_terms: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     held: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     held_k0: int = 0  # the step of held[0]
+    friction: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     K: np.ndarray = field(init=False)
     zs: np.ndarray = field(init=False)
     xm: np.ndarray = field(init=False)
@@ -266,7 +274,9 @@ class LoopSystem:
 
     @property
     def uncertain(self) -> Uncertain:
-        return Uncertain(self.param_terms, self.torque_terms, self.held, self.held_k0)
+        return Uncertain(
+            self.param_terms, self.torque_terms, self.held, self.held_k0, self.friction
+        )
 
     @property
     def scratch(self) -> Scratch:

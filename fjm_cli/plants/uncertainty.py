@@ -8,6 +8,8 @@ for the compiled loop:
   value; the terms of one parameter add: p(t) = p0 (1 + sum).
 - ``torque_terms`` (n, 5): [channel (0 link, 1 motor), kind, a, b, c] with kind SINE
   (a sin(b t + c)) or STEP (b from t >= a), in N m.
+- ``friction`` (n, 5): [joint, channel (0 link, 1 motor), viscous, coulomb, v_s]: the torque
+  -(viscous v + coulomb tanh(v / v_s)) at the channel's speed v; the rows add.
 - ``held`` (N + 1, 6) or (0, 6): per step k, values held constant over the step: the noise on
   the four measured states and the random torques on link and motor.
 
@@ -82,3 +84,22 @@ def torques_at(t: float, t_step: float, terms: np.ndarray) -> tuple[float, float
         else:
             d_motor += d
     return d_link, d_motor
+
+
+@jit
+def friction_torque(terms: np.ndarray, i: int, v: float) -> float:
+    """The friction torque of row i of ``friction`` at speed v [N m]:
+    -(viscous v + coulomb tanh(v / v_s))."""
+    return -(terms[i, 2] * v + terms[i, 3] * np.tanh(v / terms[i, 4]))
+
+
+@jit
+def friction_at(terms: np.ndarray, v_link: float, v_motor: float) -> tuple[float, float]:
+    """The friction torques (link, motor) of a single link with speeds v_link, v_motor."""
+    f_link = f_motor = 0.0
+    for i in range(terms.shape[0]):
+        if terms[i, 1] == 0.0:
+            f_link += friction_torque(terms, i, v_link)
+        else:
+            f_motor += friction_torque(terms, i, v_motor)
+    return f_link, f_motor

@@ -24,7 +24,10 @@ BATCH_READS = (
     "name", "description", "reported", "plant.kind", "plant.link_inertia",
     "plant.motor_inertia", "plant.mass", "plant.com_distance", "plant.gravity",
     "plant.stiffness", "plant.initial_state", "reference", "controller.kind",
-    "controller.gains", "controller.approximator", "controller.adaptation", "simulation.dt",
+    "controller.gains", "controller.approximator", "controller.adaptation.gamma",
+    "controller.adaptation.leakage", "controller.adaptation.eta",
+    "controller.adaptation.alpha_init", "controller.adaptation.alpha_min",
+    "controller.adaptation.floor_rate", "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "uncertainty.parameters",
 )  # fmt: skip

@@ -265,6 +265,7 @@ def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
         torques,
         torque_joint,
         unc.held_signals(exp) if held else np.zeros((0, 6 * n)),
+        friction=unc.friction_terms(exp),
     )
 
 
@@ -296,6 +297,7 @@ def build(exp: Experiment, held: bool = True) -> LoopSystem | ChainSystem:
         unc.param_terms(exp.uncertainty.parameters),
         unc.torque_terms(exp),
         unc.held_signals(exp) if held else np.zeros((0, 6)),
+        friction=unc.friction_terms(exp),
     )
 
 

@@ -15,7 +15,13 @@ import numpy as np
 from fjm_cli.plants.uncertainty import DRIFT, PARAMS, RAMP, SINE, STEP
 
 if TYPE_CHECKING:
-    from fjm_cli.io.config import Disturbances, Experiment, ParameterUncertainty, RandomTorque
+    from fjm_cli.io.config import (
+        Disturbances,
+        Experiment,
+        Friction,
+        ParameterUncertainty,
+        RandomTorque,
+    )
 
 
 def param_terms(pu: ParameterUncertainty, fields: tuple[str, ...] = PARAMS) -> np.ndarray:
@@ -42,6 +48,26 @@ def disturbance_terms(dist: Disturbances) -> np.ndarray:
             continue
         rows += [[ch, SINE, s.amplitude, s.frequency, s.phase] for s in d.sines]
         rows += [[ch, STEP, s.time, s.value, 0.0] for s in d.steps]
+    return np.array(rows, dtype=np.float64).reshape(-1, 5)
+
+
+def friction_rows(fr: Friction | None, joint: int = 0) -> list[list[float]]:
+    """The rows of ``friction`` for the section ``fr`` acting on ``joint``."""
+    rows: list[list[float]] = []
+    for ch, name in enumerate(("link", "motor")):
+        f = getattr(fr, name) if fr is not None else None
+        if f is not None and (f.viscous > 0.0 or f.coulomb > 0.0):
+            rows.append([joint, ch, f.viscous, f.coulomb, f.velocity])
+    return rows
+
+
+def friction_terms(exp: Experiment) -> np.ndarray:
+    """The ``friction`` array of an experiment: the shared section on every joint, then each
+    joint's own (``uncertainty.links``)."""
+    unc = exp.uncertainty
+    rows = [r for i in range(exp.n_joints) for r in friction_rows(unc.friction, i)]
+    for i, lu in enumerate(unc.links or []):
+        rows += friction_rows(lu.friction, i)
     return np.array(rows, dtype=np.float64).reshape(-1, 5)
 
 
