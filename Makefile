@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 
-.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust tune chain clean
+.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -97,6 +97,14 @@ ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/
 
 robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
 	$(BIN)/python -m fjm_cli.studies.robust --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
+
+ABLATION_NEURAL := configs/learning/cnn.yaml configs/learning/rbf.yaml configs/learning/cnn-dob.yaml \
+	configs/robust/cnn.yaml configs/robust/rbf.yaml configs/paper/cnn.yaml
+ABLATION_ANCHORS := configs/baselines/pd.yaml configs/learning/dob.yaml configs/baselines/exact.yaml
+
+ablation: $(STAMP)  ## each neural controller against its frozen twin, PD, the observer, exact: results/ablation/summary.md
+	$(BIN)/python -m fjm_cli.studies.ablation --out results/ablation --scenarios configs/scenarios \
+		--neural $(ABLATION_NEURAL) --anchors $(ABLATION_ANCHORS)
 
 CHAIN := $(sort $(wildcard configs/chain/2link-*.yaml))
 

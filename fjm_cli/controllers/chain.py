@@ -128,6 +128,7 @@ class ModelNeuralChainCtl(NamedTuple):
     zero: np.ndarray  # (n,) zeros: no torque in the nominal model's prediction
     a0: np.ndarray  # scratch (4n,): the nominal model's rates
     law: JointLaw  # scratch: the law's values per joint (model_neural_chain_law)
+    frozen: bool  # the weights keep their initial values
 
 
 NEURAL_BLOCK = 3  # networks per joint (plus alpha_hat)

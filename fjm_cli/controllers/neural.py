@@ -36,6 +36,7 @@ class NeuralCtl(NamedTuple):
     centers: np.ndarray  # RBF centres (nb, 4); (0, 4) for Chebyshev
     phi: np.ndarray  # scratch (nb,)
     dphi: np.ndarray  # scratch (nb, 4)
+    frozen: bool  # W1..W3 keep their initial values (the ablation's frozen twin)
 
 
 NEURAL_SIGNALS: tuple[tuple[str, str], ...] = (
@@ -66,9 +67,12 @@ def neural_joint(c: NeuralCtl, z, o: int, xm, r, dz) -> float:
     dz[oa] = alpha_rate(e4, tau_cmd, alpha_hat, a)  # (39), with the controller's own tau
     leak = a.leakage * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)  # n ||xi||, eq. (33)
     for j in range(nb):  # (33)
-        dz[o1 + j] = weight_rate(phi[j], e2, z[o1 + j], a.gamma1, leak)
-        dz[o2 + j] = weight_rate(phi[j], e3, z[o2 + j], a.gamma2, leak)
-        dz[o3 + j] = weight_rate(phi[j], e4, z[o3 + j], a.gamma3, leak)
+        if c.frozen:
+            dz[o1 + j] = dz[o2 + j] = dz[o3 + j] = 0.0
+        else:
+            dz[o1 + j] = weight_rate(phi[j], e2, z[o1 + j], a.gamma1, leak)
+            dz[o2 + j] = weight_rate(phi[j], e3, z[o2 + j], a.gamma2, leak)
+            dz[o3 + j] = weight_rate(phi[j], e4, z[o3 + j], a.gamma3, leak)
     return tau_cmd
 
 

@@ -136,3 +136,51 @@ def phi_jacobian(net: Network, x: np.ndarray) -> np.ndarray:
         np.asarray(x, dtype=np.float64), net.kind, net.order, net.centers, net.width, out
     )
     return out
+
+
+@jit
+def reference_basis(
+    r: tuple,
+    kind: int,
+    order: int,
+    centers: np.ndarray,
+    width: float,
+    scales: np.ndarray,
+    n_coulomb: int,
+    v0: float,
+    ratio: float,
+    out: np.ndarray,
+) -> None:
+    """phi of the reference (``reference/learning.md``): of u = (tanh(q_ld / s_0),
+    tanh(q_ld' / s_1)), either (1, T1..Tn(u_0), T1..Tn(u_1)) (Chebyshev, eq. 3-4) or the
+    Gaussians of the RBF centres' first two coordinates; then ``n_coulomb`` smooth Coulomb-like
+    terms tanh(q_ld' / (v0 ratio^j)), j = 0..n_coulomb - 1. The state never enters, so the
+    network closes no loop through the link's lightly damped mode."""
+    u0 = np.tanh(r[0] / scales[0])
+    u1 = np.tanh(r[1] / scales[1])
+    if kind == CHEBYSHEV:
+        out[0] = 1.0
+        for j in range(2):
+            x = u0 if j == 0 else u1
+            t_prev, t_cur = 1.0, x
+            base = 1 + j * order
+            out[base] = t_cur
+            for i in range(1, order):
+                t_prev, t_cur = t_cur, 2.0 * x * t_cur - t_prev
+                out[base + i] = t_cur
+        o = 1 + 2 * order
+    else:
+        for n in range(centers.shape[0]):
+            d0, d1 = u0 - centers[n, 0], u1 - centers[n, 1]
+            out[n] = np.exp(-(d0 * d0 + d1 * d1) / (2.0 * width * width))
+        o = centers.shape[0]
+    v = v0
+    for j in range(n_coulomb):
+        out[o + j] = np.tanh(r[1] / v)
+        v *= ratio
+
+
+def n_reference_basis(net: Network, n_coulomb: int) -> int:
+    """Length of ``reference_basis``: 1 + 2n (Chebyshev) or the node count, plus n_coulomb."""
+    base = 1 + 2 * net.order if net.kind == CHEBYSHEV else net.centers.shape[0]
+    return base + n_coulomb

@@ -13,6 +13,7 @@ from fjm_cli.io.controller_models import (  # noqa: F401
     ModelNeuralController,
     NeuralController,
     NoController,
+    Observer,
     PDController,
     PluginController,
     RBFConfig,

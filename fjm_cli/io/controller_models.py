@@ -78,6 +78,9 @@ class AdaptationConfig(_Model):
         None,
         description="d alpha_hat/dt below alpha_min when e4 tau <= 0; null means 1/eta (paper)",
     )
+    frozen: bool = Field(
+        False, description="hold W1..W3 at their initial values (the ablation's frozen twin)"
+    )
 
     @model_validator(mode="after")
     def _alpha_init(self) -> AdaptationConfig:
@@ -130,13 +133,34 @@ class PDController(_Model):
 
 
 class ModelNeuralAdaptation(_Model):
-    """dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W), e = e2 (link) or e4 (motor)."""
+    """law tracking: dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W), e = e2 (link) or e4
+    (motor). law prediction-error (reference/learning.md): each network is fitted to its
+    filtered residual y by least squares with regularised forgetting,
+    dW/dt = -P phif (W' phif - y) / m^2, dP/dt = beta (P - P^2/p0) - P phif phif' P / m^2."""
 
+    law: Literal["tracking", "prediction-error"] = Field(
+        "tracking", description="tracking (the default) or prediction-error"
+    )
     gamma: Annotated[list[Positive], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [250.0, 250.0],
-        description="Gamma of the link-side and the motor-side network",
+        description="tracking: Gamma of the link-side and the motor-side network",
     )
-    sigma: NonNegative = Field(0.2, description="sigma-modification")
+    sigma: NonNegative = Field(0.2, description="tracking: sigma-modification")
+    bandwidth: Positive = Field(
+        20.0, description="prediction-error: lambda of the learning filters [1/s]"
+    )
+    beta: NonNegative = Field(2.0, description="prediction-error: forgetting rate [1/s]")
+    p0: Positive = Field(1000.0, description="prediction-error: P(0) = p0 I and P's bound")
+    frozen: bool = Field(
+        False, description="hold W1, W2 at their initial values (the ablation's frozen twin)"
+    )
+
+
+class Observer(_Model):
+    """Disturbance observer on the networks' remainders: E1 = N1 + lo (x2 - z2o) - Ao,
+    Ao' = lo (A + N1 - Ao), the motor side alike (reference/learning.md)."""
+
+    bandwidth: Positive = Field(20.0, description="lo [1/s]")
 
 
 class AdaptiveInertia(_Model):
@@ -164,12 +188,25 @@ class ModelNeuralController(_WithApproximator):
     approximator: Approximator = Field(default_factory=ChebyshevConfig)
     input_scales: Annotated[list[Positive], Field(min_length=4, max_length=4)] = Field(
         default_factory=lambda: [0.5, 0.5, 0.5, 2.0],
-        description="s_i: the networks take tanh(x_i / s_i) [rad, rad/s, rad, rad/s]",
+        description="s_i: the networks take tanh(x_i / s_i) [rad, rad/s, rad, rad/s]; "
+        "reference inputs use s_0, s_1 for q_ld, q_ld'",
     )
+    network_inputs: Literal["state", "reference"] = Field(
+        "state",
+        description="state (the default): the measured x; reference: q_ld and q_ld' plus "
+        "coulomb_terms smooth Coulomb-like terms (single link)",
+    )
+    coulomb_terms: Annotated[int, Field(ge=0, le=8)] = Field(
+        4, description="reference inputs: terms tanh(q_ld' / (v 2.5^j)), j = 0.."
+    )
+    coulomb_velocity: Positive = Field(0.003, description="reference inputs: v [rad/s]")
     adaptation: ModelNeuralAdaptation = Field(default_factory=ModelNeuralAdaptation)
     filter_time: Positive = Field(0.01, description="time constant of the residual filters [s]")
     adaptive_inertia: AdaptiveInertia | None = Field(
         None, description="adapt the motor inertia (null: use the plant section's J)"
+    )
+    observer: Observer | None = Field(
+        None, description="a disturbance observer on the networks' remainders (single link)"
     )
 
 

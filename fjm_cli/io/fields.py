@@ -32,6 +32,7 @@ SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("controller (kind: model-neural)", c.ModelNeuralController),
     ("controller.adaptation (kind: model-neural)", c.ModelNeuralAdaptation),
     ("controller.adaptive_inertia (kind: model-neural)", c.AdaptiveInertia),
+    ("controller.observer (kind: model-neural)", c.Observer),
     ("controller (kind: none)", c.NoController),
     ("simulation", c.SimulationConfig),
     ("uncertainty.parameters.<parameter>", c.ParameterVariation),
@@ -45,6 +46,7 @@ SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("uncertainty", c.Uncertainty),
     ("uncertainty.noise", c.Noise),
     ("uncertainty.actuator", c.Actuator),
+    ("uncertainty.friction.<link|motor>", c.FrictionTerm),
 ]
 
 

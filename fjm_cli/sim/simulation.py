@@ -12,6 +12,7 @@ import numpy as np
 
 from fjm_cli import controllers as ctl
 from fjm_cli.controllers import chain as cc
+from fjm_cli.controllers import model_neural as mn
 from fjm_cli.controllers.backstepping import Adaptation, Gains
 from fjm_cli.core import approximators as ap
 from fjm_cli.core import metrics as mt
@@ -96,7 +97,7 @@ def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
     ctrl = ctl.NeuralCtl(
         gains=_gains(c.gains), adapt=adapt, net_kind=net.kind, order=net.order,
         width=net.width, nb=nb, centers=net.centers, phi=np.zeros(nb),
-        dphi=np.zeros((nb, ap.N_INPUTS)),
+        dphi=np.zeros((nb, ap.N_INPUTS)), frozen=ad.frozen,
     )  # fmt: skip
     z0 = np.zeros(3 * nb + 1)
     z0[-1] = ad.alpha_init
@@ -104,23 +105,40 @@ def neural_part(c: NeuralController) -> tuple[ctl.NeuralCtl, np.ndarray]:
 
 
 def model_neural_part(c: ModelNeuralController, plant: PlantParams):
-    """The model-neural controller (one joint) and its initial state."""
+    """The model-neural controller (one joint) and its initial state: W = 0, the filters
+    at 0, J_hat(0), and with the prediction-error law P(0) = p0 I (``mn.attach`` starts the
+    filters of x at x(0) and gives the controller the drive's limit)."""
     net = _network(c.approximator)
-    nb = ap.n_basis(net)
+    reference = c.network_inputs == "reference"
+    nb = ap.n_reference_basis(net, c.coulomb_terms) if reference else ap.n_basis(net)
     D, J, k = plant.link_inertia, plant.motor_inertia, plant.stiffness
     mgl = plant.mass * plant.gravity * plant.com_distance
     ai = c.adaptive_inertia
-    g1, g2 = c.adaptation.gamma
+    ad = c.adaptation
+    g1, g2 = ad.gamma
+    pe = ad.law == "prediction-error"
+    o_pe = 4 + 2 * nb + 4 if pe else 0
+    o_dob = 4 + 2 * nb + 4 + (4 + nb + 2 * nb * nb if pe else 0) if c.observer else 0
     ctrl = ctl.ModelNeuralCtl(
         gains=_gains(c.gains), b0=k / D, c0=mgl / D, k0=k, J0=J, net_kind=net.kind,
         order=net.order, width=net.width, nb=nb, centers=net.centers,
         scales=np.asarray(c.input_scales, dtype=np.float64), gamma1=g1, gamma2=g2,
-        sigma=c.adaptation.sigma, tf=c.filter_time, adapt_J=ai is not None,
+        sigma=ad.sigma, tf=c.filter_time, adapt_J=ai is not None,
         J_gain=ai.gain if ai else 0.0, J_min=ai.lower if ai else 0.0,
         J_max=ai.upper if ai else 0.0, u=np.zeros(ap.N_INPUTS), phi=np.zeros(nb),
+        learning=mn.PREDICTION_ERROR if pe else mn.TRACKING, frozen=ad.frozen,
+        inputs=mn.REFERENCE_INPUTS if reference else mn.STATE_INPUTS,
+        n_coulomb=c.coulomb_terms, v0=c.coulomb_velocity, ratio=2.5, lam=ad.bandwidth,
+        beta=ad.beta, p0=ad.p0, o_pe=o_pe, observer=c.observer is not None,
+        lo=c.observer.bandwidth if c.observer else 0.0, o_dob=o_dob, max_torque=np.inf,
+        g=np.zeros(nb),
     )  # fmt: skip
-    z0 = np.zeros(2 * nb + 4)
-    z0[-1] = (ai.initial or 2.0 * J) if ai else J
+    z0 = np.zeros(mn.model_neural_state_size(ctrl))
+    z0[2 * nb + 3] = (ai.initial or 2.0 * J) if ai else J
+    if pe:
+        for i in range(2):
+            start = o_pe - 4 + 4 + nb + i * nb * nb
+            z0[start : start + nb * nb] = (ad.p0 * np.eye(nb)).ravel()
     return ctrl, z0
 
 
@@ -184,6 +202,14 @@ def pd_chain_part(c: PDController, exp: Experiment, plant: chain.ChainParams):
 
 
 def model_neural_chain_part(c: ModelNeuralController, exp: Experiment, plant: chain.ChainParams):
+    single = {
+        "controller.adaptation.law": c.adaptation.law != "tracking",
+        "controller.network_inputs": c.network_inputs != "state",
+        "controller.observer": c.observer is not None,
+    }
+    for path, used in single.items():
+        if used:
+            raise ExperimentError(f"{path}: runs on the single link only, not on a chain")
     n, links = exp.n_joints, plant.links
     net = _network(c.approximator)
     nb = ap.n_basis(net)
@@ -204,6 +230,7 @@ def model_neural_chain_part(c: ModelNeuralController, exp: Experiment, plant: ch
         J_gain=ai.gain if ai else 0.0, J_min=ai.lower if ai else 0.0,
         J_max=ai.upper if ai else 0.0, u=np.zeros(ap.N_INPUTS), phi=np.zeros((n, nb)),
         zero=np.zeros(n), a0=np.zeros(4 * n), law=cc.JointLaw.zeros(n),
+        frozen=c.adaptation.frozen,
     )  # fmt: skip
     z0 = np.zeros((n, 2 * nb + 4))
     J = links[chain.MOTOR_INERTIA]
@@ -288,7 +315,10 @@ def build(exp: Experiment, held: bool = True) -> LoopSystem | ChainSystem:
         max_rate=max_rate, ref_terms=ref.terms,
         rot=rf.half_step_rotations(ref.terms, exp.simulation.dt),
     )  # fmt: skip
-    z0 = np.concatenate([np.asarray(p.initial_state, dtype=np.float64), zc])
+    x0 = np.asarray(p.initial_state, dtype=np.float64)
+    z0 = np.concatenate([x0, zc])
+    if isinstance(ctrl, ctl.ModelNeuralCtl):
+        ctrl = mn.attach(ctrl, x0, z0, max_torque)
     return LoopSystem(
         model,
         ctrl,
@@ -349,7 +379,7 @@ def n_signals(exp: Experiment) -> int:
     from fjm_cli.loops.chain import N_CHAIN_SIGNALS
     from fjm_cli.loops.single_link import N_COMMON
 
-    most = max(len(s) for s in (ctl.NEURAL_SIGNALS, ctl.MODEL_NEURAL_SIGNALS))
+    most = max(len(s) for s in (ctl.NEURAL_SIGNALS, mn.MODEL_NEURAL_SIGNALS + mn.LEARNING_SIGNALS))
     if isinstance(exp.controller, PluginController):
         from fjm_cli.controllers import plugin
 
