@@ -255,6 +255,13 @@ def test_trace_opens_in_xarray_with_time_and_units(tmp_path, cnn):
             assert ds[name].dims == ("time", "joint") and ds[name].attrs["units"] == r.units[name]
             np.testing.assert_array_equal(ds[name].values[:, 0], r[name])
         assert ds.attrs["Conventions"] == "CF-1.8"
+        mine = r.to_xarray()  # the two routes give the same thing
+        assert mine.sizes == ds.sizes and set(mine.data_vars) == set(ds.data_vars)
+        for name in ds.data_vars:
+            assert mine[name].dims == ds[name].dims, name
+            np.testing.assert_array_equal(mine[name].values, ds[name].values)
+            assert mine[name].attrs["units"] == ds[name].attrs["units"]
+        np.testing.assert_array_equal(mine.joint.values, ds.joint.values)
 
 
 @pytest.mark.parametrize("fmt", ["fjm-trace/1", "fjm-trace/2"])

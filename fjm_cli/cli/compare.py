@@ -113,8 +113,12 @@ def compare(
         gate_doc = {"metrics": gate_metrics, "passed": ok, "reasons": reasons}
         print_json({"folder": str(out), "rows": rows, "gate": gate_doc if gate_metrics else None})
     elif not quiet:
-        typer.echo((out / "comparison.md").read_text())
-        out_console.print(f"wrote {out}/", highlight=False)
+        from fjm_cli.studies.runs import to_terminal
+
+        typer.echo(to_terminal(*table(rows_of(results))))
+        out_console.print(
+            f"wrote {out}/ (the whole table: comparison.md, comparison.csv)", highlight=False
+        )
     if gate_metrics:
         if not ok:
             for r in reasons:

@@ -12,6 +12,7 @@ from fjm_cli import __version__
 from fjm_cli.cli.collect import collect
 from fjm_cli.cli.common import handle_sigterm, required
 from fjm_cli.cli.compare import compare
+from fjm_cli.cli.export import export
 from fjm_cli.cli.init import init_app
 from fjm_cli.cli.listing import list_
 from fjm_cli.cli.plot import plot
@@ -114,6 +115,7 @@ app.command()(required("experiment")(tune))
 app.command()(required("path")(plot))
 app.command()(required("experiment")(validate))
 app.command()(required("folders")(collect))
+app.command()(required("run")(export))
 app.command("list")(list_)
 app.command()(warm)
 app.add_typer(init_app, name="init")

@@ -89,9 +89,10 @@ class SimResult:
         return df
 
     def to_xarray(self):
-        """The signals as an xarray Dataset: time as a coordinate (and joint, for a chain),
-        units and long names as attributes (the layout of trace.h5), the scalar metrics in
-        ``ds.attrs``."""
+        """The signals as an xarray Dataset in the layout of trace.h5: every signal against
+        (time, joint), a single link as joint 0 of one, units and long names as attributes,
+        the scalar metrics in ``ds.attrs``; ``xarray.open_dataset(trace.h5)`` gives the same
+        signals with the same dimensions."""
         import xarray as xr
 
         def attrs(k: str) -> dict[str, str]:
@@ -99,14 +100,15 @@ class SimResult:
 
         time = xr.Variable("time", self.time, {**attrs("time"), "axis": "T"})
         data = {
-            k: xr.Variable("time" if v.ndim == 1 else ("time", "joint"), v, attrs(k))
+            k: xr.Variable(("time", "joint"), v if v.ndim == 2 else v[:, None], attrs(k))
             for k, v in self.signals.items()
             if k != "time"
         }
-        coords = {"time": time}
-        if any(v.ndim == 2 for v in self.signals.values()):
-            joints = next(v.shape[1] for v in self.signals.values() if v.ndim == 2)
-            coords["joint"] = xr.Variable("joint", np.arange(joints), {"long_name": "joint"})
+        joints = next((v.shape[1] for v in self.signals.values() if v.ndim == 2), 1)
+        joint = xr.Variable(
+            "joint", np.arange(joints), {"units": "1", "long_name": "joint (item of plant.links)"}
+        )
+        coords = {"time": time, "joint": joint}
         meta = {"name": self.name, "status": self.status, "Conventions": "CF-1.8"}
         meta.update(
             {f"metric_{k}": v for k, v in self.metrics.items() if isinstance(v, int | float | str)}

@@ -187,6 +187,33 @@ def to_markdown(header: list[str], body: list[list]) -> str:
     return "\n".join(out) + "\n"
 
 
+def to_terminal(header: list[str], body: list[list], width: int = 100) -> str:
+    """The table turned for a terminal: one line per metric, one column per experiment, in
+    blocks of as many experiments as fit in ``width`` columns (comparison.md keeps the
+    whole table, one line per experiment)."""
+    md = [line.strip("|").split(" | ") for line in to_markdown(header, body).splitlines()[2:]]
+    cells = [[c.strip() for c in line] for line in md]
+    label_w = max(len(h) for h in header[1:])
+    cols = [[line[0], *line[1:]] for line in cells]  # per experiment: name, then the values
+    widths = [max(len(c) for c in col) for col in cols]
+    blocks: list[list[int]] = [[]]
+    used = label_w
+    for i, w in enumerate(widths):
+        if blocks[-1] and used + 2 + w > width:
+            blocks.append([])
+            used = label_w
+        blocks[-1].append(i)
+        used += 2 + w
+    out: list[str] = []
+    for b in blocks:
+        if out:
+            out.append("")
+        out.append(" " * label_w + "".join(f"  {cols[i][0]:>{widths[i]}}" for i in b))
+        for r, h in enumerate(header[1:], start=1):
+            out.append(f"{h:<{label_w}}" + "".join(f"  {cols[i][r]:>{widths[i]}}" for i in b))
+    return "\n".join(line.rstrip() for line in out) + "\n"
+
+
 def gate(rows: list[Row], metrics: list[str]) -> tuple[bool, list[str]]:
     """True when the first row is strictly lower than every other on each metric.
 
