@@ -25,3 +25,28 @@ def test_the_printed_table_fits_100_columns_and_the_file_keeps_everything(tmp_pa
     for metric in ("itae", "max_ss_error", "tau_variation"):
         assert any(x.startswith(metric + " ") for x in lines), metric
     assert "comparison.md" in res.output
+
+
+def test_plot_overlays_existing_runs_without_running_them(tmp_path):
+    """`fjm plot RUN RUN --out F` draws both runs' traces into the same figures."""
+    import h5py
+
+    def fjm(*args):
+        return CliRunner().invoke(app, [str(a) for a in args])
+
+    short = ["--set", "simulation.duration=1.0", "--set", "simulation.steady_state_from=0.0"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert fjm("run", "paper/cnn", "--out", a, *short).exit_code == 0
+    assert fjm("run", "robust/cnn", "--out", b, *short).exit_code == 0
+    before = {p: p.stat().st_mtime_ns for p in (a / "trace.h5", b / "trace.h5")}
+    res = fjm("plot", a, b / "trace.h5", "--out", tmp_path / "both")
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "both" / "fig4_tracking_error.png").stat().st_size > 10_000
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing ran again
+    with h5py.File(a / "trace.h5") as f:
+        assert f.attrs["name"] == "paper-cnn"
+    res = fjm("plot", a, b)
+    assert res.exit_code == 2 and "--out" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    res = fjm("plot", a, a, "--out", tmp_path / "twice")
+    assert res.exit_code == 2 and "both named" in res.output

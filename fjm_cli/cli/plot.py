@@ -24,12 +24,38 @@ def _comparison_traces(folder: Path) -> list[Path]:
     return [folder / "runs" / n / "trace.h5" for n in names]
 
 
+def _traces_of(path: Path) -> tuple[list[Path], Path]:
+    """(traces, default folder for the figures) of a trace, a run or a comparison folder."""
+    if path.is_file():
+        return [path], path.parent
+    if (path / "comparison.csv").is_file():
+        return _comparison_traces(path), path
+    if (path / "trace.h5").is_file():
+        return [path / "trace.h5"], path
+    raise ValueError(
+        f"{path}: neither a trace, a run folder (trace.h5), a comparison (comparison.csv) "
+        "nor a sweep (sweep.yaml)"
+    )
+
+
 def plot(
-    path: Annotated[
-        Path, typer.Argument(help="A run folder, a trace.h5, a comparison or a sweep folder.")
+    paths: Annotated[
+        list[Path],
+        typer.Argument(
+            help="A run folder, a trace.h5, a comparison or a sweep folder; or several runs "
+            "and comparisons, drawn together (with --out).",
+            show_default=False,
+            metavar="PATH...",
+        ),
     ],
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Folder for the figures (default: PATH).")
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Folder for the figures (default: PATH; needed for several).",
+            show_default=False,
+        ),
     ] = None,
     fmt: FormatOption = "png",
     metric: Annotated[str, typer.Option(help="Metric of sweep figures.")] = "itae",
@@ -45,8 +71,10 @@ def plot(
 
     For a run or a comparison: Fig. 1-4 of the paper (link states, motor states, tracking,
     tracking error), the torque, each network's output against the function it learns, and
-    alpha_hat with the weight norms. For a sweep: the metric against the swept parameter, or a
-    stability map for two parameters.
+    alpha_hat with the weight norms. Several runs (or comparisons) are overlaid in the same
+    figures from their traces, without running anything again:
+    fjm plot results/paper-cnn-* results/robust-cnn-* --out results/overlay. For a sweep: the
+    metric against the swept parameter, or a stability map for two parameters.
 
     A figure never replaces a file that fjm did not write (use --force); if one would,
     nothing is written.
@@ -56,29 +84,36 @@ def plot(
     from fjm_cli.viz.plotting import all_figures
 
     fmt = check_format(fmt)
-    if not path.exists():
-        raise fail(f"{path}: no such file or folder")
+    for path in paths:
+        if not path.exists():
+            raise fail(f"{path}: no such file or folder")
     if out is not None and out.exists() and not out.is_dir():
         raise fail(f"--out {out}: exists and is not a folder")
+    if len(paths) > 1 and out is None:
+        raise fail(f"{len(paths)} paths: say where their figures go with --out FOLDER")
     with invalid_input_exits():
-        if path.is_dir() and (path / "sweep.yaml").is_file():
+        sweeps = [p for p in paths if p.is_dir() and (p / "sweep.yaml").is_file()]
+        if sweeps and len(paths) > 1:
+            raise ValueError(f"{sweeps[0]}: a sweep is drawn alone, not over other runs")
+        if sweeps:
             from fjm_cli.viz.sweep_plots import sweep_figures
 
-            with staged_files(out or path, force) as (tmp, written):
-                written += sweep_figures(path, tmp, fmt, metric)
+            with staged_files(out or sweeps[0], force) as (tmp, written):
+                written += sweep_figures(sweeps[0], tmp, fmt, metric)
         else:
-            if path.is_file():
-                traces, default_out = [path], path.parent
-            elif (path / "comparison.csv").is_file():
-                traces, default_out = _comparison_traces(path), path
-            elif (path / "trace.h5").is_file():
-                traces, default_out = [path / "trace.h5"], path
-            else:
-                raise ValueError(
-                    f"{path}: neither a trace, a run folder (trace.h5), a comparison "
-                    "(comparison.csv) nor a sweep (sweep.yaml)"
-                )
+            traces: list[Path] = []
+            default_out = None
+            for path in paths:
+                found, folder = _traces_of(path)
+                traces += found
+                default_out = default_out or folder
             results = [read_trace(t) for t in traces]
+            names = [r.name for r in results]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise ValueError(
+                    f"two runs are both named {twice[0]!r}: their lines could not be told apart"
+                )
             with staged_files(out or default_out, force) as (tmp, written):
                 written += all_figures(results, tmp, fmt)
     if not quiet:
