@@ -20,9 +20,10 @@ def compare(
     """Run experiments on equal terms (the same plant, reference and simulation unless
     ``same_terms=False``) and return the comparison table of ``fjm compare`` as a DataFrame
     indexed by experiment name. Nothing is written."""
-    import pandas as pd
-
     from fjm_cli.io.config import load_experiment, validate
+    from fjm_cli.io.extras import need
+
+    pd = need("pandas", "data", "fjm_cli.compare()")
     from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.runs import check_comparable, rows_of, table
 
@@ -48,9 +49,10 @@ def sweep(
     """``fjm sweep`` from Python (``sets`` is ``--set``; the other options are those of
     ``fjm_cli.studies.sweep.run_sweep``: jobs, random, seed, overlays, ...): runs or continues the
     sweep into ``out`` and returns results.csv as a DataFrame indexed by point."""
-    import pandas as pd
-
+    from fjm_cli.io.extras import need
     from fjm_cli.studies.sweep import run_sweep
+
+    pd = need("pandas", "data", "fjm_cli.sweep()")
 
     if sets:
         options["overrides"] = [*options.get("overrides", []), *sets]

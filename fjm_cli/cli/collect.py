@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from fjm_cli.cli.common import (
+    EXIT_ENVIRONMENT,
     EXIT_OK,
     err_console,
     fail,
@@ -75,14 +76,16 @@ def collect(
         if suffix == ".csv":
             write_text(out, to_csv(rows))
         else:
-            try:
-                import pandas as pd
+            from fjm_cli.io.extras import MissingExtraError, need
 
-                df = pd.DataFrame(rows, columns=list(COLUMNS))
-                with atomic_path(out) as tmp:
-                    df.to_parquet(tmp)
-            except ImportError as err:
-                raise fail(f"--out {out}: parquet needs pandas and pyarrow ({err.name})") from None
+            try:
+                pd = need("pandas", "data", f"--out {out} (parquet)")
+                need("pyarrow", "data", f"--out {out} (parquet)")
+            except MissingExtraError as err:
+                raise fail(str(err), EXIT_ENVIRONMENT) from None
+            df = pd.DataFrame(rows, columns=list(COLUMNS))
+            with atomic_path(out) as tmp:
+                df.to_parquet(tmp)
     out_console.print(
         f"{len(rows)} runs from {len(folders)} folder(s): wrote {out}", highlight=False
     )

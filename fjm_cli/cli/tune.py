@@ -82,12 +82,13 @@ def tune(
     import json
 
     from fjm_cli.io.config import load_experiment
+    from fjm_cli.io.extras import MissingExtraError, need
     from fjm_cli.studies.tune import run_tune
 
     try:
-        import optuna  # noqa: F401
-    except ImportError:
-        raise fail("fjm tune needs optuna: pip install -e '.[tune]'", EXIT_ENVIRONMENT) from None
+        need("optuna", "tune", "fjm tune")
+    except MissingExtraError as err:
+        raise fail(str(err), EXIT_ENVIRONMENT) from None
     if executor not in {"local", "dask"}:
         raise fail(f"--executor {executor!r}: expected local or dask")
     jobs = checked_jobs(jobs, executor)

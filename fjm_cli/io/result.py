@@ -68,7 +68,9 @@ class SimResult:
 
     def to_pandas(self):
         """The signals as a pandas DataFrame indexed by time [s]; units in ``df.attrs``."""
-        import pandas as pd
+        from fjm_cli.io.extras import need
+
+        pd = need("pandas", "data", "SimResult.to_pandas()")
 
         cols: dict[str, np.ndarray] = {}
         units: dict[str, str] = {}
@@ -93,7 +95,9 @@ class SimResult:
         (time, joint), a single link as joint 0 of one, units and long names as attributes,
         the scalar metrics in ``ds.attrs``; ``xarray.open_dataset(trace.h5)`` gives the same
         signals with the same dimensions."""
-        import xarray as xr
+        from fjm_cli.io.extras import need
+
+        xr = need("xarray", "data", "SimResult.to_xarray()")
 
         def attrs(k: str) -> dict[str, str]:
             return {"units": self.units.get(k, ""), "long_name": LONG_NAMES.get(k, k)}

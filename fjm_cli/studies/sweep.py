@@ -749,12 +749,12 @@ def _run_pool(todo, task, jobs, record) -> None:
 @contextlib.contextmanager
 def dask_client(scheduler: str | None) -> Iterator[Any]:
     """A dask.distributed Client on ``scheduler``, or a SweepError saying what is missing."""
+    from fjm_cli.io.extras import MissingExtraError, need
+
     try:
-        from distributed import Client
-    except ImportError:
-        raise SweepError(
-            "--executor dask needs dask.distributed: pip install -e '.[dask]' in the checkout"
-        ) from None
+        Client = need("distributed", "dask", "--executor dask").Client
+    except MissingExtraError as err:
+        raise SweepError(str(err)) from None
     if not scheduler:
         raise SweepError("--executor dask needs --scheduler ADDRESS (e.g. tcp://host:8786)")
     with Client(scheduler, timeout="30s") as client:
