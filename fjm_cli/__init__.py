@@ -24,10 +24,13 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-__all__ = ["Param", "SimResult", "__version__", "compare", "read_trace", "simulate", "sweep"]
+__all__ = [
+    "Comparison", "Param", "SimResult", "__version__", "compare", "read_trace", "simulate",
+    "sweep",
+]  # fmt: skip
 
 if TYPE_CHECKING:
-    from fjm_cli.api import compare, sweep
+    from fjm_cli.api import Comparison, compare, sweep
     from fjm_cli.controllers.plugin import Param
     from fjm_cli.io.result import SimResult
     from fjm_cli.io.trace import read_trace
@@ -43,7 +46,7 @@ def __getattr__(name: str) -> Any:  # lazy: `import fjm_cli` loads neither numba
         from fjm_cli.sim.simulation import simulate
 
         return simulate
-    if name in {"compare", "sweep"}:
+    if name in {"Comparison", "compare", "sweep"}:
         from fjm_cli import api
 
         return getattr(api, name)

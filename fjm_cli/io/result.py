@@ -66,6 +66,32 @@ class SimResult:
             f"{', ' + shown if shown else ''})"
         )
 
+    def plot(self, which: str | None = None):
+        """The run's figures (those of ``fjm plot``) as matplotlib Figures, shown inline in a
+        notebook: all of them as a dict by name, or with ``which`` (e.g. "tracking_error")
+        the one whose name holds it."""
+        from fjm_cli.viz.plotting import figures
+
+        figs = figures([self], which)
+        return next(iter(figs.values())) if which is not None and len(figs) == 1 else figs
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: name, controller, status and the metrics as a table."""
+        import html
+
+        rows = "".join(
+            f"<tr><td>{html.escape(k)}</td><td>{v:.6g}</td></tr>"
+            if isinstance(v, float)
+            else f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
+            for k, v in self.metrics.items()
+            if not isinstance(v, dict | list)
+        )
+        return (
+            f"<p><b>{html.escape(self.name)}</b> ({html.escape(self.network)}): "
+            f"{html.escape(self.status)} at t = {self.t_end:g} s</p>"
+            f"<table><tr><th>metric</th><th>value</th></tr>{rows}</table>"
+        )
+
     def to_pandas(self):
         """The signals as a pandas DataFrame indexed by time [s]; units in ``df.attrs``."""
         from fjm_cli.io.extras import need

@@ -26,12 +26,42 @@ def label(r: SimResult) -> str:
     return f"{r.name} ({r.network.upper() if r.network == 'rbf' else r.network.capitalize()})"
 
 
+_KEPT: dict[str, plt.Figure] | None = None  # set by ``figures``: keep figures, write nothing
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     fig.tight_layout()
+    if _KEPT is not None:
+        _KEPT[path.stem] = fig
+        return path
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=150, format=path.suffix.lstrip("."))
     plt.close(fig)
     return path
+
+
+def figures(results: list[SimResult], which: str | None = None) -> dict[str, plt.Figure]:
+    """The figures of ``all_figures`` as matplotlib Figure objects (nothing written, nothing
+    closed: a notebook shows them inline), by file stem, e.g. ``fig4_tracking_error``; with
+    ``which``, only the figures whose stem contains it."""
+    import tempfile
+
+    global _KEPT
+    _KEPT = kept = {}
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            all_figures(results, tmp)
+    finally:
+        _KEPT = None
+    if which is None:
+        return kept
+    chosen = {k: f for k, f in kept.items() if which in k}
+    for k, f in kept.items():
+        if k not in chosen:
+            plt.close(f)
+    if not chosen:
+        raise ValueError(f"no figure named like {which!r}; there are {', '.join(kept)}")
+    return chosen
 
 
 def events(r: SimResult) -> list[tuple[float, str]]:
