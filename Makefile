@@ -14,14 +14,15 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
-	$(BIN)/fjm warm
+	$(BIN)/fjm warm neural
 	@touch $(STAMP)
 
-install: $(STAMP)  ## create .venv and install fjm with its dev tools
+install: $(STAMP)  ## create .venv, install fjm with its dev tools, compile the paper's loop
 
 test: $(STAMP)  ## lint, unit tests and the CI gate of CNN against RBF
 	$(BIN)/ruff check fjm_cli tests bench
 	$(BIN)/ruff format --check fjm_cli tests bench
+	$(BIN)/fjm warm
 	$(BIN)/python -m pytest -q
 	$(MAKE) --no-print-directory gate
 
@@ -96,6 +97,7 @@ ROBUST_CONTROLLERS := configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/
 	configs/baselines/pd.yaml configs/robust/cnn.yaml configs/robust/rbf.yaml
 
 robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cell grid, sizes 1-6
+	$(BIN)/fjm warm
 	$(BIN)/python -m fjm_cli.studies.robust --out results/robust $(ROBUST_CONTROLLERS) -- $(SCENARIOS)
 
 ABLATION_NEURAL := configs/learning/cnn.yaml configs/learning/rbf.yaml configs/learning/cnn-dob.yaml \
@@ -103,6 +105,7 @@ ABLATION_NEURAL := configs/learning/cnn.yaml configs/learning/rbf.yaml configs/l
 ABLATION_ANCHORS := configs/baselines/pd.yaml configs/learning/dob.yaml configs/baselines/exact.yaml
 
 ablation: $(STAMP)  ## each neural controller against its frozen twin, PD, the observer, exact: results/ablation/summary.md
+	$(BIN)/fjm warm neural model-neural exact pd
 	$(BIN)/python -m fjm_cli.studies.ablation --out results/ablation --scenarios configs/scenarios \
 		--neural $(ABLATION_NEURAL) --anchors $(ABLATION_ANCHORS)
 

@@ -475,13 +475,19 @@ def simulate(
     buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, width), np.nan)
     acc = loop.new_accumulator() if joints else mt.new_accumulator()
     status, k, row0 = 0, 0, 0
+    from contextlib import nullcontext
+
+    from fjm_cli.sim.notice import compiling
+
     while k < n_steps and status == 0:
         stop = min(n_steps, k + CHUNK_STEPS)
         if stream is not None:  # the random signals of steps k..stop-1
             loop.held, loop.held_k0 = stream.rows(k, stop - 1), k
-        status, k = loop.run(
-            z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, buf, acc, row0=row0
-        )
+        with compiling(exp) if k == 0 else nullcontext():
+            status, k = loop.run(
+                z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, buf, acc,
+                row0=row0,
+            )  # fmt: skip
         rows_end = (k - 1) // every + 1  # rows of the steps observed so far
         out_rows.append(buf[: rows_end - row0])
         row0 = rows_end

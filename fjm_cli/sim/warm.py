@@ -44,6 +44,9 @@ BATCH = "batched loop (single-link neural)"
 
 def compile_kind(name: str) -> tuple[str, float]:
     """(name, seconds) of the first run of ``name``: its compile time, or its cache load."""
+    from fjm_cli.sim import notice
+
+    notice.ENABLED = False  # fjm warm says what it compiles
     t0 = time.perf_counter()
     sim = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
     if name == BATCH:

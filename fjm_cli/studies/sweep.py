@@ -585,8 +585,10 @@ def _exit_with_parent(parent: int, period: float = 0.5) -> None:
 
 def _warm_up(parent: int | None = None) -> None:
     """In a pool worker: exit with the parent, and load the compiled loop (numba cache)."""
+    from fjm_cli.sim import notice
     from fjm_cli.sim.simulation import simulate
 
+    notice.ENABLED = False  # the parent speaks for its workers
     if parent is not None:
         _exit_with_parent(parent)
     simulate({"simulation": {"dt": 1e-3, "duration": 0.01, "steady_state_from": 0.0}})

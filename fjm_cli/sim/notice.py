@@ -1,0 +1,58 @@
+"""Say it when a loop compiles: "compiling the single-link neural loop (once, about 25 s)" on
+stderr before a first run compiles (with a spinner on a terminal), and nothing once the
+compiled loop is in the cache. A marker file per loop in the cache folder (which is keyed on
+the core sources, ``fjm_cli.core.jit``) records that it was compiled there."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+# typical compile times on the development machine [s] (``fjm warm`` prints them)
+ABOUT = {
+    "single-link neural": 25, "single-link model-neural": 30, "single-link exact": 10,
+    "single-link pd": 10, "single-link none": 10, "single-link plugin": 15,
+    "chain neural": 45, "chain model-neural": 60, "chain pd": 40, "chain none": 35,
+}  # fmt: skip
+ENABLED = True  # pool workers turn it off: the parent says it once
+
+
+def loop_name(exp) -> str:
+    """The compiled loop an experiment runs, by the names of ``fjm warm``."""
+    return f"{'chain' if exp.is_chain else 'single-link'} {exp.controller.kind}"
+
+
+def _marker(exp) -> Path:
+    from fjm_cli.core.jit import cache_dir
+
+    tag = loop_name(exp).replace(" ", "-")
+    sha = getattr(exp.controller, "sha256", None)
+    return cache_dir() / f"compiled-{tag}{'-' + sha[:16] if sha else ''}"
+
+
+@contextlib.contextmanager
+def compiling(exp) -> Iterator[None]:
+    """Around an experiment's first chunk of steps: announce a compile the cache does not
+    hold yet, and mark it compiled when the chunk returns."""
+    marker = _marker(exp)
+    if marker.exists():
+        yield
+        return
+    name = loop_name(exp)
+    about = ABOUT.get(name)
+    text = f"compiling the {name} loop (once{f', about {about} s' if about else ''})"
+    if ENABLED and sys.stderr.isatty() and not os.environ.get("CI"):
+        from rich.console import Console
+
+        with Console(stderr=True).status(text):
+            yield
+    else:
+        if ENABLED:
+            print(f"fjm: {text}", file=sys.stderr, flush=True)
+        yield
+    with contextlib.suppress(OSError):
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
