@@ -27,7 +27,9 @@ def test_plot_returns_figures_and_writes_nothing(result, tmp_path, monkeypatch):
     assert {"fig4_tracking_error", "torque", "networks"} <= set(figs)
     assert all(isinstance(f, matplotlib.figure.Figure) for f in figs.values())
     assert list(tmp_path.iterdir()) == []  # nothing written
-    assert set(plt.get_fignums()) - set(before)  # open: a notebook shows them
+    assert plt.get_fignums() == before  # pyplot holds none of them: a notebook shows each once
+    figs["torque"].savefig(tmp_path / "t.png")  # and they still draw
+    (tmp_path / "t.png").unlink()
     one = result.plot("tracking_error")
     assert isinstance(one, matplotlib.figure.Figure)
     (line, *_) = one.axes[0].get_lines()

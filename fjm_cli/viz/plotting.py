@@ -40,10 +40,21 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def figures(results: list[SimResult], which: str | None = None) -> dict[str, plt.Figure]:
-    """The figures of ``all_figures`` as matplotlib Figure objects (nothing written, nothing
-    closed: a notebook shows them inline), by file stem, e.g. ``fig4_tracking_error``; with
-    ``which``, only the figures whose stem contains it."""
+class FigureSet(dict):
+    """Figures by name; a notebook shows each of them once (``_ipython_display_``)."""
+
+    def _ipython_display_(self) -> None:
+        from IPython.display import display
+
+        for fig in self.values():
+            display(fig)
+
+
+def figures(results: list[SimResult], which: str | None = None) -> FigureSet:
+    """The figures of ``all_figures`` as matplotlib Figure objects, by file stem, e.g.
+    ``fig4_tracking_error``; with ``which``, only those whose stem contains it. Nothing is
+    written, and pyplot no longer holds them (closed: a notebook shows each once, as the
+    value of its cell; ``fig.savefig`` still works)."""
     import tempfile
 
     global _KEPT
@@ -53,12 +64,9 @@ def figures(results: list[SimResult], which: str | None = None) -> dict[str, plt
             all_figures(results, tmp)
     finally:
         _KEPT = None
-    if which is None:
-        return kept
-    chosen = {k: f for k, f in kept.items() if which in k}
-    for k, f in kept.items():
-        if k not in chosen:
-            plt.close(f)
+    for f in kept.values():
+        plt.close(f)
+    chosen = FigureSet((k, f) for k, f in kept.items() if which is None or which in k)
     if not chosen:
         raise ValueError(f"no figure named like {which!r}; there are {', '.join(kept)}")
     return chosen
