@@ -6,7 +6,7 @@ import sys
 from typing import Any
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from fjm_cli import __version__
 from fjm_cli.cli.collect import collect
@@ -74,6 +74,26 @@ class _OneLineErrors(TyperGroup):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
+class _PlainHelp(TyperCommand):
+    """Help without the formatter's placeholders: ``Usage: fjm run [OPTIONS] EXPERIMENT``, not
+    ``{EXPERIMENT}``; ``PATH... <path>``, not ``<list[Path]>``."""
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        super().format_help(ctx, formatter)
+        formatter.buffer[:] = [_plain(line) for line in formatter.buffer]
+
+
+def _plain(text: str) -> str:
+    import re
+
+    def name(m: re.Match) -> str:
+        inner = m.group(1)
+        return inner.upper() if re.fullmatch(r"[a-z_]+", inner) else inner
+
+    text = re.sub(r"\{([A-Za-z][^{}]*)\}", name, text)
+    return re.sub(r"<list\[(\w+)\]>", lambda m: f"<{m.group(1).lower()}>...", text)
+
+
 app = typer.Typer(
     name="fjm",
     cls=_OneLineErrors,
@@ -107,17 +127,17 @@ def main(
     handle_sigterm()
 
 
-app.command()(required("experiment")(run))
-app.command()(required("experiments")(compare))
-app.command()(required("experiment")(sweep))
-app.command()(required("controllers")(scenarios))
-app.command()(required("experiment")(tune))
-app.command()(required("paths")(plot))
-app.command()(required("experiment")(validate))
-app.command()(required("folders")(collect))
-app.command()(required("run")(export))
-app.command("list")(list_)
-app.command()(warm)
+app.command(cls=_PlainHelp)(required("experiment")(run))
+app.command(cls=_PlainHelp)(required("experiments")(compare))
+app.command(cls=_PlainHelp)(required("experiment")(sweep))
+app.command(cls=_PlainHelp)(required("controllers")(scenarios))
+app.command(cls=_PlainHelp)(required("experiment")(tune))
+app.command(cls=_PlainHelp)(required("paths")(plot))
+app.command(cls=_PlainHelp)(required("experiment")(validate))
+app.command(cls=_PlainHelp)(required("folders")(collect))
+app.command(cls=_PlainHelp)(required("run")(export))
+app.command("list", cls=_PlainHelp)(list_)
+app.command(cls=_PlainHelp)(warm)
 app.add_typer(init_app, name="init")
 
 

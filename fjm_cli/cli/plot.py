@@ -45,7 +45,7 @@ def plot(
             help="A run folder, a trace.h5, a comparison or a sweep folder; or several runs "
             "and comparisons, drawn together (with --out).",
             show_default=False,
-            metavar="PATH...",
+            metavar="PATH",
         ),
     ],
     out: Annotated[
