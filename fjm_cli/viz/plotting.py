@@ -6,6 +6,7 @@ controller keeps one colour across all figures (its position in the list).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import matplotlib.pyplot as plt  # the backend is the caller's: the CLI chooses Agg for itself
@@ -22,8 +23,22 @@ def colour(i: int) -> str:
     return PALETTE[i % len(PALETTE)]
 
 
+# how a figure's legend names each kind of controller (``SimResult.network``)
+NETWORK_NAMES = {
+    "chebyshev": "CNN", "rbf": "RBF", "model-chebyshev": "model + CNN",
+    "model-rbf": "model + RBF", "pd": "PD", "exact": "exact model", "none": "tau = 0",
+}  # fmt: skip
+
+
+def legend_below(source, target) -> None:
+    """``source``'s legend under ``target`` (the bottom axes), outside the data."""
+    handles, labels = source.get_legend_handles_labels()
+    target.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.22),
+                  ncol=min(3, len(labels)), fontsize=7, frameon=False)  # fmt: skip
+
+
 def label(r: SimResult) -> str:
-    return f"{r.name} ({r.network.upper() if r.network == 'rbf' else r.network.capitalize()})"
+    return f"{r.name} ({NETWORK_NAMES.get(r.network, r.network)})"
 
 
 _KEPT: dict[str, plt.Figure] | None = None  # set by ``figures``: keep figures, write nothing
@@ -152,17 +167,28 @@ def tracking(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
 
 
 def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5))
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6.2))
     for i, r in enumerate(results):
         axes[0].plot(r.time, r["e1"], color=colour(i), zorder=3 - 0.1 * i, lw=1.0, label=label(r))
         axes[1].semilogy(
             r.time,
-            abs(r["e1"]) + 1e-12,
+            abs(r["e1"]) + 1e-16,
             color=colour(i),
             zorder=3 - 0.1 * i,
             lw=0.8,
             label=label(r),
         )
+    # the log panel starts at the errors' own scale: 1e-3 of the smallest run's steady error,
+    # not at the numerical floor a nominal model-based run reaches
+    peaks = [float(np.abs(r["e1"]).max()) for r in results if np.isfinite(r["e1"]).all()]
+    lates = []
+    for r in results:
+        late = np.abs(r["e1"][r.time >= r.time[-1] / 2])
+        if late.size and np.isfinite(late).all() and late.max() > 0:
+            lates.append(float(late.max()))
+    if peaks and max(peaks) > 0:
+        low = max(min(lates, default=max(peaks)) * 1e-3, max(peaks) * 1e-9)
+        axes[1].set_ylim(low, max(peaks) * 3)
     ss = results[0].experiment.get("simulation", {}).get("steady_state_from")
     mark_events(axes[0], results)
     mark_events(axes[1], results, text=False)
@@ -173,7 +199,7 @@ def tracking_error(results: list[SimResult], out: Path, fmt: str = "png") -> Pat
         ax.set_xlabel("time [s]")
     axes[0].set_ylabel("$e_1 = q_l - q_{ld}$ [rad]")
     axes[1].set_ylabel("$|e_1|$ [rad]")
-    axes[0].legend(fontsize=8)
+    legend_below(axes[0], axes[1])
     axes[0].set_title("Fig. 4: tracking error")
     return _save(fig, out / f"fig4_tracking_error.{fmt}")
 
@@ -192,7 +218,7 @@ def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     """The applied torque over the run and, below, a zoom on the last two reference periods
     (a chattering torque fills the whole-run panel); the commanded torque dashed where an
     actuator limit makes them differ."""
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5))
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6.2))
     t_end = max(float(r.time[-1]) for r in results)
     span = _zoom_span(results, t_end)
     for ax, zoom in zip(axes, (False, True), strict=True):
@@ -218,7 +244,7 @@ def torque(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
     axes[0].set_title("applied torque over the run")
     axes[1].set_title(f"zoom: the last {span:.3g} s")
     axes[1].set_xlabel("time [s]")
-    axes[0].legend(fontsize=7, loc="upper right")
+    legend_below(axes[0], axes[1])
     return _save(fig, out / f"torque.{fmt}")
 
 
@@ -311,11 +337,23 @@ def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path | 
     return _save(fig, out / f"adaptation.{fmt}")
 
 
+def pretty_unit(unit: str) -> str:
+    """'N^2 m^2 s' as 'N² m² s' (superscript powers) for figure labels."""
+    sup = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+    return re.sub(r"\^(-?\d+)", lambda m: m.group(1).translate(sup), unit)
+
+
 def comparison_bars(results: list[SimResult], out: Path, fmt: str = "png") -> Path:
-    """The comparison table drawn: one panel per key metric, a bar per run (a log axis when
-    the values span more than 20x), diverged runs marked."""
+    """The comparison table drawn: one panel per key metric, a bar per run with its value
+    printed on it, diverged runs marked. Every panel has the same kind of axis: log when
+    any panel's values span more than 20x, so that no metric alone is on a log axis."""
     keys = ("itae", "max_ss_error", "tau_variation", "control_energy")
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.6))
+
+    def finite_of(k: str) -> list[float]:
+        return [v for r in results if (v := r.metrics.get(k)) is not None and v > 0]
+
+    log = any(f and max(f) > 20 * min(f) for f in map(finite_of, keys))
     for ax, k in zip(axes, keys, strict=True):
         vals = [r.metrics.get(k) for r in results]
         for i, (r, v) in enumerate(zip(results, vals, strict=True)):
@@ -333,18 +371,22 @@ def comparison_bars(results: list[SimResult], out: Path, fmt: str = "png") -> Pa
                 )
             else:
                 ax.bar(i, v, color=colour(i))
-        finite = [v for v in vals if v is not None and v > 0]
-        if finite and max(finite) > 20 * min(finite):
-            ax.set_yscale("log")  # a wide range: log, the bars start at the axis
+                ax.annotate(f"{v:.3g}", (i, v), xytext=(0, 2), textcoords="offset points",
+                            ha="center", va="bottom", fontsize=7)  # fmt: skip
+        finite = finite_of(k)
+        if log:  # the bars start at the axis; room above for the values
+            ax.set_yscale("log")
+            if finite:
+                ax.set_ylim(min(finite) / 3, max(finite) * 4)
         else:
-            ax.set_ylim(0, 1.15 * max(finite, default=1.0))
+            ax.set_ylim(0, 1.2 * max(finite, default=1.0))
         ax.set_xlim(-0.6, len(results) - 0.4)
         ax.set_xticks(
             range(len(results)), [r.name for r in results], rotation=35, ha="right", fontsize=7
         )
         from fjm_cli.core.metric_names import METRIC_UNITS
 
-        ax.set_title(f"{k} [{METRIC_UNITS.get(k, '')}]", fontsize=9)
+        ax.set_title(f"{k} [{pretty_unit(METRIC_UNITS.get(k, ''))}]", fontsize=9)
         ax.grid(alpha=0.3, axis="y")
     return _save(fig, out / f"comparison_bars.{fmt}")
 
