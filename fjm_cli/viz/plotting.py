@@ -262,27 +262,53 @@ def _pairs(r: SimResult) -> list[tuple[str, str, str, str]]:
     return [p for p in NETWORK_PAIRS if p[0] in r.signals and p[1] in r.signals]
 
 
+def explained_share(true: np.ndarray, est: np.ndarray) -> float:
+    """1 - RMS(true - est) / RMS(true) (NaN without a residual), as the robust study and the
+    ablation report it."""
+    rms = float(np.sqrt(np.mean(true**2))) if true.size else 0.0
+    return 1.0 - float(np.sqrt(np.mean((true - est) ** 2))) / rms if rms > 1e-9 else np.nan
+
+
 def networks(results: list[SimResult], out: Path, fmt: str = "png") -> Path | None:
-    """One column per run with networks: each estimate over the function it approximates."""
+    """One column per run with networks: each estimate over the function it approximates,
+    on the last reference periods (a whole run of a fast signal is a solid band), each panel
+    scaled to what it shows, its title the share of the function the estimate explains in
+    the steady state."""
     runs = [r for r in results if _pairs(r)]
     if not runs:
         return None
     n, rows = len(runs), max(len(_pairs(r)) for r in runs)
-    fig, axes = plt.subplots(rows, n, figsize=(4.2 * n, 2.5 * rows + 0.5), squeeze=False)
+    t_end = max(float(r.time[-1]) for r in runs)
+    span = _zoom_span(runs, t_end)
+    fig, axes = plt.subplots(rows, n, figsize=(4.2 * n, 2.6 * rows + 0.6), squeeze=False)
     for c, r in enumerate(runs):
         i = results.index(r)
         pairs = _pairs(r)
+        ss = (r.experiment.get("simulation") or {}).get("steady_state_from", 0.0)
+        late = r.time >= ss
+        sel = r.time >= r.time[-1] - span
         for ax, (true, hat, tex, unit) in zip(axes[:, c], pairs, strict=False):
-            ax.plot(r.time, r[true], color="grey", lw=1.4, alpha=0.6, label=f"{tex}")
-            ax.plot(r.time, r[hat], color=colour(i), lw=0.8, label="network estimate")
-            ax.set_ylabel(f"{tex} [{unit}]")
+            ax.plot(r.time[sel], r[true][sel], color="grey", lw=1.6, alpha=0.6, label="true")
+            ax.plot(r.time[sel], r[hat][sel], color=colour(i), lw=0.9, label="estimate")
+            shown = np.concatenate([r[true][sel], r[hat][sel]])
+            shown = shown[np.isfinite(shown)]
+            if shown.size:
+                lo, hi = float(shown.min()), float(shown.max())
+                pad = 0.1 * (hi - lo) or 0.1 * max(abs(hi), 1e-12)
+                ax.set_ylim(lo - pad, hi + pad)
+            ex = explained_share(r[true][late], r[hat][late])
+            what = "no residual" if np.isnan(ex) else f"explained {ex:.0%} (t >= {ss:g} s)"
+            ax.set_title(f"{tex}: {what}", fontsize=8)
+            ax.set_ylabel(f"[{unit}]")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, loc="upper right")
         for ax in axes[len(pairs) :, c]:
             ax.set_visible(False)
-        axes[0, c].set_title(label(r), fontsize=10)
         axes[len(pairs) - 1, c].set_xlabel("time [s]")
-    fig.suptitle("Network outputs against the functions they approximate")
+        fig.text((c + 0.5) / n, 0.955, label(r), ha="center", fontsize=10)
+    fig.suptitle(f"Network estimates against what they approximate, the last {span:.3g} s",
+                 y=0.995)  # fmt: skip
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     return _save(fig, out / f"networks.{fmt}")
 
 
