@@ -323,11 +323,14 @@ def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path | 
         1 + len(nets), 1, figsize=(7, 2.3 * (1 + len(nets)) + 0.6), sharex=True, squeeze=False
     )
     axes = axes[:, 0]
-    for r in runs:
+    for k, r in enumerate(runs):
         i = results.index(r)
+        # lines that coincide stay visible: wider and lighter underneath, dashed on top
+        style = {"lw": 2.6 - 0.8 * min(k, 2), "alpha": 0.55 if k == 0 else 1.0,
+                 "ls": ("-", "--", ":")[k % 3], "zorder": 2 + k}  # fmt: skip
         if "alpha_hat" in r.signals:
             axes[0].plot(
-                r.time, r["alpha_hat"], color=colour(i), lw=1.2, label=rf"$\hat\alpha$ {r.name}"
+                r.time, r["alpha_hat"], color=colour(i), label=rf"$\hat\alpha$ {r.name}", **style
             )
         if "J_hat" in r.signals:
             axes[0].plot(
@@ -345,6 +348,16 @@ def adaptation(results: list[SimResult], out: Path, fmt: str = "png") -> Path | 
                 )
     alpha_true = 1.0 / results[0].experiment.get("plant", {}).get("motor_inertia", float("nan"))
     axes[0].axhline(alpha_true, label=rf"true $\alpha = 1/J$ = {alpha_true:.3g}", **REF_STYLE)
+    ends = []
+    for r in runs:  # say where the estimate ends, against the truth
+        if "alpha_hat" in r.signals:
+            end = float(r["alpha_hat"][-1])
+            ends.append(f"{r.name}: alpha_hat ends at {end:.3g}, {end / alpha_true:.3g}x the true")
+        elif "J_hat" in r.signals:
+            end = 1.0 / float(r["J_hat"][-1])
+            ends.append(f"{r.name}: 1/J_hat ends at {end:.3g}, {end / alpha_true:.3g}x the true")
+    if ends:
+        axes[0].set_title("\n".join(ends), fontsize=7)
     axes[0].set_yscale("log")
     axes[0].set_ylabel(r"$\hat\alpha$, $1/\hat J$ [1/(kg m$^2$)]", fontsize=8)
     names = {
