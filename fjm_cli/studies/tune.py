@@ -637,7 +637,12 @@ def _figures(out: Path, spec: TuneSpec, study, trials: list) -> None:
     if ys and min(ys) > 0:
         ax.set_yscale("log")
     ax.set_xlabel("trial")
-    ax.set_ylabel(spec.objective.text)
+    from fjm_cli.core.metric_names import METRIC_UNITS
+
+    unit = METRIC_UNITS.get(spec.objective.text.strip())
+    ax.set_ylabel(
+        f"{spec.objective.text} [{unit}]" if unit else f"objective: {spec.objective.text}"
+    )
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(f"Convergence: {spec.sampler}, {len(done)} trials")

@@ -53,9 +53,10 @@ def axis_label(path: str, base: dict[str, Any] | None = None) -> str:
 
 def _metric_label(metric: str) -> str:
     from fjm_cli.core.metric_names import METRIC_UNITS
+    from fjm_cli.viz.plotting import pretty_unit
 
     unit = METRIC_UNITS.get(metric)
-    return f"{metric} [{unit}]" if unit else metric
+    return f"{metric} [{pretty_unit(unit)}]" if unit else metric
 
 
 def _fmt(v: Any) -> str:
@@ -145,6 +146,21 @@ def _lines(by_kind, param, facets, metric, out: Path, fmt: str, names: dict[str,
     return _save(fig, out / f"sweep_{metric}.{fmt}")
 
 
+def _cells(values: list[Any]) -> tuple[np.ndarray, np.ndarray, str]:
+    """(cell centres, cell edges, axis scale) of one map axis. Numbers sit at their values
+    (edges halfway between neighbours; on a log axis when they are positive and spread over
+    more than 10x), so that uneven values are drawn unevenly; anything else is categorical."""
+    if not _numeric(values) or len(values) < 2:
+        idx = np.arange(len(values), dtype=float)
+        return idx, np.arange(len(values) + 1) - 0.5, "linear"
+    v = np.asarray(values, dtype=float)
+    log = bool(v.min() > 0 and v.max() > 10 * v.min())
+    w = np.log10(v) if log else v
+    mid = (w[1:] + w[:-1]) / 2
+    edges = np.concatenate([[w[0] - (mid[0] - w[0])], mid, [w[-1] + (w[-1] - mid[-1])]])
+    return v, (10**edges if log else edges), "log" if log else "linear"
+
+
 def _map(by_kind, params, facets, metric, out: Path, fmt: str, names: dict[str, str]):
     px, py = params
     kinds = sorted(by_kind)
@@ -185,15 +201,17 @@ def _map(by_kind, params, facets, metric, out: Path, fmt: str, names: dict[str, 
                 if r["status"] == "ok" and r[metric] is not None:
                     z[i, j] = r[metric]
             ax.set_facecolor("#d9d9d9")  # cells without a value: diverged, failed or not run
-            im = ax.pcolormesh(
-                np.arange(len(xs) + 1), np.arange(len(ys) + 1), z, norm=norm, cmap="viridis"
-            )
+            cx, ex, sx = _cells(xs)
+            cy, ey, sy = _cells(ys)
+            im = ax.pcolormesh(ex, ey, z, norm=norm, cmap="viridis")
+            ax.set_xscale(sx)
+            ax.set_yscale(sy)
             for i, j in itertools.product(range(len(ys)), range(len(xs))):
                 mark = {"diverged": ("x", "red"), "error": ("!", "orange")}.get(status[i, j])
                 if mark:
                     ax.text(
-                        j + 0.5,
-                        i + 0.5,
+                        cx[j],
+                        cy[i],
                         mark[0],
                         ha="center",
                         va="center",
@@ -201,8 +219,9 @@ def _map(by_kind, params, facets, metric, out: Path, fmt: str, names: dict[str, 
                         fontsize=12,
                         fontweight="bold",
                     )
-            ax.set_xticks(np.arange(len(xs)) + 0.5, [_fmt(v) for v in xs], rotation=45, fontsize=7)
-            ax.set_yticks(np.arange(len(ys)) + 0.5, [_fmt(v) for v in ys], fontsize=7)
+            ax.set_xticks(cx, [_fmt(v) for v in xs], rotation=45, fontsize=7)
+            ax.set_yticks(cy, [_fmt(v) for v in ys], fontsize=7)
+            ax.minorticks_off()
             ax.set_xlabel(names.get(px, px))
             ax.set_ylabel(names.get(py, py))
             n_ok, n_run = int(np.sum(status == "ok")), int(np.sum(status != ""))
