@@ -26,11 +26,8 @@ def _imports(path: Path, top_level_only: bool) -> set[str]:
     ``if TYPE_CHECKING``, unless ``top_level_only``)."""
     tree = ast.parse(path.read_text())
     nodes = tree.body if top_level_only else list(ast.walk(tree))
-    if top_level_only:  # what runs while the module loads (not `if TYPE_CHECKING:` blocks)
-        nodes = [
-            n for top in tree.body if not _type_checking(top) for n in ast.walk(top)
-            if not _in_function(top, n)
-        ]  # fmt: skip
+    if top_level_only:  # what runs while the module loads: not function bodies (methods too)
+        nodes = _at_load(tree)  # and not `if TYPE_CHECKING:` blocks
     found: set[str] = set()
     for node in nodes:
         if isinstance(node, ast.Import):
@@ -48,10 +45,29 @@ def _type_checking(node: ast.AST) -> bool:
     return isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING"
 
 
-def _in_function(top: ast.AST, node: ast.AST) -> bool:
-    if isinstance(top, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
-        return top is not node and not isinstance(top, ast.ClassDef)
-    return False
+def _at_load(node: ast.AST) -> list[ast.AST]:
+    """The nodes under ``node`` that run while the module loads: everything but the bodies of
+    functions and methods (their decorators and defaults do run) and TYPE_CHECKING blocks."""
+    out: list[ast.AST] = []
+    for child in ast.iter_child_nodes(node):
+        if _type_checking(child):
+            continue
+        out.append(child)
+        if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+            for part in (*getattr(child, "decorator_list", []), child.args):
+                out += [part, *_at_load(part)]
+        else:
+            out += _at_load(child)
+    return out
+
+
+def test_imports_inside_methods_are_not_at_load() -> None:
+    tree = ast.parse(
+        "import fjm_cli.a\nclass C:\n    import fjm_cli.b\n    def m(self):\n"
+        "        import fjm_cli.c\ndef f():\n    import fjm_cli.d\n"
+    )
+    names = {a.name for n in _at_load(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert names == {"fjm_cli.a", "fjm_cli.b"}
 
 
 def _graph(top_level_only: bool) -> dict[str, set[str]]:

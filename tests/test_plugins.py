@@ -92,7 +92,7 @@ def test_every_command_takes_a_plugin(lab: Path) -> None:
     assert invoke("validate", pd).exit_code == 0
     r = invoke("compare", pd, fl, "--out", lab / "cmp", "--no-plots", "--json")
     assert r.exit_code == 0, r.output
-    rows = json.loads(r.output)["rows"]
+    rows = json.loads(r.stdout)["rows"]
     assert [row["network"] for row in rows] == ["pd", "feedback_linearization"]
     r = invoke("sweep", pd, "-p", "controller.params.kp=10,40", "--out", lab / "sw", "-j", "1",
                "-q", "--no-plots")  # fmt: skip
@@ -124,7 +124,7 @@ def test_the_template_runs_as_written(tmp_path: Path) -> None:
     exp = experiment(tmp_path, {"kind": "plugin", "module": "mylaw.py", "params": {"kp": 40}})
     r = invoke("run", exp, "--out", tmp_path / "run", "--json")
     assert r.exit_code == 0, r.output
-    assert json.loads(r.output)["metrics"]["status"] == "ok"
+    assert json.loads(r.stdout)["metrics"]["status"] == "ok"
     one_line(invoke("init", "controller", "mylaw", "--out", tmp_path), 2, "exists")
     one_line(invoke("init", "controller", "my-law", "--out", tmp_path), 2, "identifier")
 
@@ -132,20 +132,20 @@ def test_the_template_runs_as_written(tmp_path: Path) -> None:
 def test_an_edited_plugin_never_runs_stale(lab: Path) -> None:
     exp = experiment(lab, {"kind": "plugin", "module": "pd.py"}, "edit")
     out = lab / "run"
-    first = json.loads(invoke("run", exp, "--out", out, "--json").output)
-    again = json.loads(invoke("run", exp, "--out", out, "--json").output)
+    first = json.loads(invoke("run", exp, "--out", out, "--json").stdout)
+    again = json.loads(invoke("run", exp, "--out", out, "--json").stdout)
     assert again["cached"] is True
     src = (lab / "pd.py").read_text()
     (lab / "pd.py").write_text(src.replace("p.kd * (th1 - x[3])", "2.0 * p.kd * (th1 - x[3])"))
     r = invoke("run", exp, "--out", out, "--json")
     assert r.exit_code == 2 and "not empty" in r.output  # no stale cache hit
-    edited = json.loads(invoke("run", exp, "--out", out, "--json", "--force").output)
+    edited = json.loads(invoke("run", exp, "--out", out, "--json", "--force").stdout)
     assert edited["cached"] is False
     assert edited["metrics"]["itae"] != first["metrics"]["itae"]  # the edited law ran
     fresh = experiment(lab, {"kind": "pd", "kp": 20.0, "kd": 4.0}, "kd4")
     assert (
         edited["metrics"]["itae"]
-        == json.loads(invoke("run", fresh, "--out", lab / "kd4", "--json").output)["metrics"][
+        == json.loads(invoke("run", fresh, "--out", lab / "kd4", "--json").stdout)["metrics"][
             "itae"
         ]
     )  # and it is the PD with the doubled kd, to the bit

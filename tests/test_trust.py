@@ -237,13 +237,13 @@ def test_names_round_trip_through_the_files_fjm_writes(
     out = folder / "run"
     r = invoke("run", src, "--out", out, "--json")
     assert r.exit_code == 0, r.output
-    assert json.loads(r.output)["cached"] is False
+    assert json.loads(r.stdout)["cached"] is False
     config = out / "config.yaml"
     assert invoke("validate", config).exit_code == 0
     assert load_yaml(config.read_text())["name"] == name
     assert load_yaml(config.read_text())["description"] == description
     again = invoke("run", src, "--out", out, "--json")
-    assert again.exit_code == 0 and json.loads(again.output)["cached"] is True
+    assert again.exit_code == 0 and json.loads(again.stdout)["cached"] is True
 
 
 def test_a_newline_in_an_argument_stays_in_its_comment(tmp_path: Path, tiny: Path) -> None:
@@ -276,8 +276,8 @@ def test_a_damaged_trace_is_no_cache_hit(tmp_path: Path, tiny: Path, damage: str
     r = invoke("run", tiny, "--out", out, "--json")
     assert r.exit_code == 2 and "cached" not in r.output  # not a hit; not replaced silently
     r = invoke("run", tiny, "--out", out, "--json", "--force")
-    assert r.exit_code == 0 and json.loads(r.output)["cached"] is False
-    assert json.loads(invoke("run", tiny, "--out", out, "--json").output)["cached"] is True
+    assert r.exit_code == 0 and json.loads(r.stdout)["cached"] is False
+    assert json.loads(invoke("run", tiny, "--out", out, "--json").stdout)["cached"] is True
 
 
 def test_json_is_always_valid_json(tmp_path: Path) -> None:
@@ -292,7 +292,7 @@ def test_json_is_always_valid_json(tmp_path: Path) -> None:
     assert parsed["non_finite"] == ["metrics.itae (inf)", "metrics.iae (nan)"]
     exp = write(tmp_path / "big.yaml", {**TINY, "controller": {"kind": "pd", "kp": 1e300}})
     r = invoke("run", exp, "--out", tmp_path / "r", "--json")
-    doc = json.loads(r.output, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
+    doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"{c} in --json"))
     on_disk = (tmp_path / "r" / "metrics.json").read_text()
     json.loads(on_disk, parse_constant=lambda c: pytest.fail(f"{c} in metrics.json"))
     assert r.exit_code in (0, 1) and doc["metrics"]["status"] in {"ok", "diverged"}
@@ -557,7 +557,7 @@ def test_list_shows_every_shipped_name_with_its_description() -> None:
     assert "Chebyshev" in next(
         line for line in r.output.splitlines() if line.startswith("paper/cnn")
     )
-    doc = json.loads(invoke("list", "scenarios", "--json").output)
+    doc = json.loads(invoke("list", "scenarios", "--json").stdout)
     assert doc["shipped"] and all(x["name"].startswith("scenarios/") for x in doc["shipped"])
 
 

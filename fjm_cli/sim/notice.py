@@ -26,11 +26,11 @@ def loop_name(exp) -> str:
 
 
 def _marker(exp) -> Path:
-    from fjm_cli.core.jit import cache_dir
+    from fjm_cli.core import jit as _jit  # its cache folder only (this module compiles nothing)
 
     tag = loop_name(exp).replace(" ", "-")
     sha = getattr(exp.controller, "sha256", None)
-    return cache_dir() / f"compiled-{tag}{'-' + sha[:16] if sha else ''}"
+    return _jit.cache_dir() / f"compiled-{tag}{'-' + sha[:16] if sha else ''}"
 
 
 @contextlib.contextmanager
