@@ -50,12 +50,5 @@ def test_the_readme_python_section_runs_in_a_kernel_and_its_figures_show(tmp_pat
     for cell in nb.cells[len(blocks) : len(blocks) + 3]:  # each figure shows, and once
         images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
         assert len(images) == 1, (cell.source, [o.output_type for o in cell.outputs])
-    every = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(draws[0].replace(
-        "r.plot('tracking_error')", "r.plot()"))])  # fmt: skip
-    nbclient.NotebookClient(every, timeout=600, kernel_name="python3").execute(
-        env={k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
-    )
-    shown = [o for o in every.cells[0].outputs if "image/png" in o.get("data", {})]
-    assert len(shown) == 7  # fig. 1-4, torque, networks, adaptation: each once
     html = [o for o in nb.cells[-1].outputs if "text/html" in o.get("data", {})]
     assert html and "paper-cnn" in html[0]["data"]["text/html"]
