@@ -4,17 +4,24 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
+CORE   := $(VENV)/.core
 
 .PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml
+# the paper needs only the core: a fresh clone's `make paper` installs that, compiles the paper's
+# loop and runs; the extras (tests, Dask, Optuna, pandas/xarray) come with the first other target
+$(CORE): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
+	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/fjm warm neural
+	@touch $(CORE)
+
+$(STAMP): $(CORE)
+	$(BIN)/python -m pip install --quiet -e ".[dev,dask,tune,data]"
 	@touch $(STAMP)
 
 install: $(STAMP)  ## create .venv, install fjm with its dev tools, compile the paper's loop
@@ -63,7 +70,7 @@ clean:  ## remove what fjm wrote under results/ (folders with its .fjm.json) and
 	find . -path ./.venv -prune -o -path ./.venv-floors -prune -o -name __pycache__ -prune \
 		-exec rm -rf {} +
 
-paper: $(STAMP)  ## reproduce the paper's comparison (CNN, like-for-like RBF, Liu's RBF) into results/paper/
+paper: $(CORE)  ## reproduce the paper's comparison (CNN, like-for-like RBF, Liu's RBF) into results/paper/
 	$(FJM) compare configs/paper/cnn.yaml configs/paper/rbf.yaml configs/paper/rbf-liu.yaml \
 		--out results/paper --force
 

@@ -50,3 +50,46 @@ def test_plot_overlays_existing_runs_without_running_them(tmp_path):
     assert len(res.output.strip().splitlines()) == 1
     res = fjm("plot", a, a, "--out", tmp_path / "twice")
     assert res.exit_code == 2 and "both named" in res.output
+
+
+def test_plot_overlays_sweep_rows_from_their_saved_traces(tmp_path):
+    """`fjm plot SWEEP --points 0,2` draws those rows' kept traces together, each named by its
+    swept value (two rows of one experiment would otherwise share a name and be refused)."""
+
+    def fjm(*args):
+        return CliRunner().invoke(app, [str(a) for a in args])
+
+    short = ["--set", "simulation.duration=0.5", "--set", "simulation.steady_state_from=0.0"]
+    kept, bare = tmp_path / "kept", tmp_path / "bare"
+    k1 = ["--param", "controller.gains.k1=1.0,1.5,2.0", "-j", "1", "--no-plots", *short]
+    assert fjm("sweep", "paper/cnn", "--out", kept, "--save-traces", *k1).exit_code == 0
+    assert fjm("sweep", "paper/cnn", "--out", bare, *k1).exit_code == 0
+    res = fjm("plot", kept, "--points", "0,2", "--out", tmp_path / "rows")
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "rows" / "fig4_tracking_error.png").stat().st_size > 10_000
+    assert not (kept / "sweep_itae.png").exists()  # the rows, not the sweep's metric figure
+    for args, words in [
+        ((bare, "--points", "1"), "--save-traces"),
+        ((kept, "--points", "7"), "no row for point 7"),
+        ((kept, "--points", "one"), "not a point number"),
+        ((tmp_path / "rows" / "..", "--points", "0"), "sweep folder"),
+    ]:
+        res = fjm("plot", *args, "--out", tmp_path / "bad")
+        assert res.exit_code == 2 and words in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1
+
+
+def test_the_same_comparison_again_runs_into_its_own_folder(tmp_path, monkeypatch):
+    """Without --out a comparison lands in a folder named after its experiments; the same
+    command again replaces that folder (it holds this comparison), but never a file of yours."""
+    monkeypatch.chdir(tmp_path)
+    args = ["compare", "paper/cnn", "paper/rbf", "--no-plots", "--set",
+            "simulation.duration=0.3", "--set", "simulation.steady_state_from=0.0"]  # fmt: skip
+    assert CliRunner().invoke(app, args).exit_code == 0
+    (folder,) = (tmp_path / "results").iterdir()
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0 and "holds this comparison" in res.output, res.output
+    (folder / "mine.txt").write_text("keep")
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2 and "not empty" in res.output
+    assert (folder / "mine.txt").read_text() == "keep"

@@ -1,5 +1,6 @@
-"""The README stays true: its field reference is the one generated from the models, and every
-code block runs as written (console commands, the YAML example, the Python blocks)."""
+"""The README and docs/ stay true: the field reference is the one generated from the models,
+and every code block of every page runs as written (console commands, the YAML examples, the
+Python blocks); every link between the pages points to a page that exists."""
 
 from __future__ import annotations
 
@@ -17,11 +18,13 @@ from fjm_cli.io.fields import reference_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
 BLOCK = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
+LINK = re.compile(r"\]\(([^)#]+\.md)(#[^)]*)?\)")
 
 
-def blocks(kind: str) -> list[str]:
-    return [body for k, body in BLOCK.findall(README.read_text()) if k == kind]
+def blocks(kind: str, pages: list[Path] = PAGES) -> list[str]:
+    return [body for p in pages for k, body in BLOCK.findall(p.read_text()) if k == kind]
 
 
 def commands() -> list[tuple[str, int]]:
@@ -37,14 +40,31 @@ def commands() -> list[tuple[str, int]]:
 
 
 def test_field_reference_is_current():
-    text = README.read_text()
+    text = (ROOT / "docs" / "experiment-files.md").read_text()
     block = text.split("<!-- fields:start -->\n", 1)[1].split("<!-- fields:end -->", 1)[0]
     assert block.strip() == reference_markdown().strip()
 
 
 def test_readme_gives_the_two_setup_commands():
-    (setup,) = [b for b in blocks("sh") if "make paper" in b]
+    (setup,) = [b for b in blocks("sh", [README]) if "make paper" in b]
     assert "make test" in setup
+
+
+def test_the_readme_is_a_short_path_and_its_links_hold():
+    """The README stays short (the rest is in docs/), names no file a user does not have, and
+    every Markdown link of every page points to a page that exists, its anchor to a heading."""
+    text = README.read_text()
+    assert len(text.split()) < 1200
+    for page in PAGES:
+        body = page.read_text()
+        assert "notes.md" not in body and "DESIGN.md" not in body, page
+        for target, anchor in LINK.findall(body):
+            dest = (page.parent / target).resolve()
+            assert dest.is_file(), (page.name, target)
+            if anchor:
+                heads = re.findall(r"^#+ (.*)$", dest.read_text(), re.M)
+                slugs = {re.sub(r"[^\w\- ]", "", h).lower().replace(" ", "-") for h in heads}
+                assert anchor[1:] in slugs, (page.name, target, anchor)
 
 
 @pytest.fixture(scope="module")

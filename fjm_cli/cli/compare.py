@@ -59,7 +59,7 @@ def compare(
     Example: fjm compare configs/paper/cnn.yaml configs/paper/rbf-liu.yaml --gate itae
     """
     from fjm_cli.core.metrics import METRIC_KEYS
-    from fjm_cli.io.atomic import staged_dir
+    from fjm_cli.io.atomic import foreign_entries, is_fjm_folder, staged_dir
     from fjm_cli.io.config import load_experiment, read_raw
     from fjm_cli.sim.simulation import check_memory, simulate
     from fjm_cli.studies.runs import check_comparable, rows_of, table, write_comparison
@@ -89,6 +89,11 @@ def compare(
         if out is None:
             key = hashlib.sha256("".join(e.digest() for _, e in exps).encode()).hexdigest()[:8]
             out = Path("results") / f"compare-{key}"
+            # the folder is named after these experiments: one fjm wrote holds this comparison
+            if out.is_dir() and is_fjm_folder(out) and not foreign_entries(out):
+                force = True
+                if not quiet:
+                    err_console.print(f"note: {out} holds this comparison; running it again")
         with staged_dir(out, force, kind="compare") as tmp:
             results = []
             total = sum(e.simulation.n_steps for _, e in exps)

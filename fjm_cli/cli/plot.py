@@ -24,6 +24,30 @@ def _comparison_traces(folder: Path) -> list[Path]:
     return [folder / "runs" / n / "trace.h5" for n in names]
 
 
+def _sweep_points(folder: Path, points: str) -> list[tuple[Path, str]]:
+    """(trace, label) of the sweep rows that ``--points`` names, from the traces that
+    ``fjm sweep --save-traces`` kept; the label is the row's swept values."""
+    with open(folder / "results.csv", newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = {int(row["point"]): row for row in reader}
+        cols = list(reader.fieldnames or [])
+    swept = cols[1 : cols.index("status")] if "status" in cols else []
+    found = []
+    for tok in (s.strip() for s in points.split(",")):
+        if not tok.isdigit():
+            raise ValueError(f"--points {points}: {tok!r} is not a point number")
+        if int(tok) not in rows:
+            raise ValueError(f"{folder / 'results.csv'}: no row for point {tok}")
+        trace = folder / "traces" / f"point-{int(tok):05d}.h5"
+        if not trace.is_file():
+            raise ValueError(
+                f"{trace}: point {tok} kept no trace (run the sweep with --save-traces)"
+            )
+        row = rows[int(tok)]
+        found.append((trace, f"point {tok}: " + ", ".join(f"{c}={row[c]}" for c in swept)))
+    return found
+
+
 def _traces_of(path: Path) -> tuple[list[Path], Path]:
     """(traces, default folder for the figures) of a trace, a run or a comparison folder."""
     if path.is_file():
@@ -59,6 +83,14 @@ def plot(
     ] = None,
     fmt: FormatOption = "png",
     metric: Annotated[str, typer.Option(help="Metric of sweep figures.")] = "itae",
+    points: Annotated[
+        str | None,
+        typer.Option(
+            help="Sweep rows to overlay as runs, e.g. 0,4,9 (from the traces of a sweep run "
+            "with --save-traces), instead of the sweep's metric figure.",
+            show_default=False,
+        ),
+    ] = None,
     force: Annotated[
         bool,
         typer.Option(
@@ -74,7 +106,8 @@ def plot(
     alpha_hat with the weight norms. Several runs (or comparisons) are overlaid in the same
     figures from their traces, without running anything again:
     fjm plot results/paper-cnn-* results/robust-cnn-* --out results/overlay. For a sweep: the
-    metric against the swept parameter, or a stability map for two parameters.
+    metric against the swept parameter, or a stability map for two parameters; with
+    --points 0,4,9 the saved traces of those rows, overlaid like runs.
 
     A figure never replaces a file that fjm did not write (use --force); if one would,
     nothing is written.
@@ -95,7 +128,16 @@ def plot(
         sweeps = [p for p in paths if p.is_dir() and (p / "sweep.yaml").is_file()]
         if sweeps and len(paths) > 1:
             raise ValueError(f"{sweeps[0]}: a sweep is drawn alone, not over other runs")
-        if sweeps:
+        if points is not None and not sweeps:
+            raise ValueError(f"--points {points}: names rows of a sweep folder (sweep.yaml)")
+        if sweeps and points is not None:
+            from dataclasses import replace
+
+            chosen = _sweep_points(sweeps[0], points)
+            results = [replace(read_trace(t), name=label) for t, label in chosen]
+            with staged_files(out or sweeps[0] / "points", force) as (tmp, written):
+                written += all_figures(results, tmp, fmt)
+        elif sweeps:
             from fjm_cli.viz.sweep_plots import sweep_figures
 
             with staged_files(out or sweeps[0], force) as (tmp, written):

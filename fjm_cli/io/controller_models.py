@@ -181,7 +181,7 @@ class AdaptiveInertia(_Model):
 
 
 class ModelNeuralController(_WithApproximator):
-    """Nominal-model backstepping with filtered neural residuals (README, model-neural)."""
+    """Nominal-model backstepping with filtered neural residuals (docs/controllers.md)."""
 
     kind: Literal["model-neural"] = Field(description="model-neural")
     gains: GainsConfig = Field(default_factory=GainsConfig)

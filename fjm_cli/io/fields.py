@@ -1,6 +1,6 @@
-"""The experiment-field reference of the README, generated from the pydantic models.
+"""The experiment-field reference of docs/experiment-files.md, generated from the pydantic models.
 
-`python -m fjm_cli.io.fields` prints it; a test keeps the README's copy equal to it.
+`python -m fjm_cli.io.fields` prints it; a test keeps that copy equal to it.
 """
 
 from __future__ import annotations

@@ -69,7 +69,7 @@ class LinkConfig(_Model):
 
 
 class ChainPlantConfig(_Model):
-    """Planar n-link flexible-joint chain in a vertical plane (README, "The chain")."""
+    """Planar n-link flexible-joint chain in a vertical plane (docs/chain.md)."""
 
     kind: Literal["chain"] = Field(description="chain")
     gravity: Positive = Field(9.81, description="g [m/s^2]")

@@ -27,7 +27,7 @@ LONG_NAMES = {
 
 @dataclass(frozen=True)
 class SimResult:
-    """Recorded signals of one closed-loop run, its status and its metrics (DESIGN.md keys)."""
+    """Recorded signals of one closed-loop run, its status and its metrics (docs/files.md)."""
 
     name: str
     signals: dict[str, np.ndarray]  # every recorded signal, including "time"
