@@ -6,7 +6,7 @@ FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 CORE   := $(VENV)/.core
 
-.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain clean
+.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain campaign clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -110,6 +110,12 @@ robust: $(STAMP)  ## every controller: nominal, scenarios, amplitude 1.0, 42-cel
 ABLATION_NEURAL := configs/learning/cnn.yaml configs/learning/rbf.yaml configs/learning/cnn-dob.yaml \
 	configs/robust/cnn.yaml configs/robust/rbf.yaml configs/paper/cnn.yaml
 ABLATION_ANCHORS := configs/baselines/pd.yaml configs/learning/dob.yaml configs/baselines/exact.yaml
+
+campaign: $(STAMP)  ## paired Monte Carlo, 500 draws: paper CNN, Liu's RBF, PD, robust CNN and RBF -> results/campaign/
+	$(BIN)/fjm warm neural model-neural pd
+	$(FJM) campaign configs/paper/cnn.yaml configs/paper/rbf-liu.yaml configs/baselines/pd.yaml \
+		configs/robust/cnn.yaml configs/robust/rbf.yaml --space configs/campaigns/uncertain.yaml \
+		--draws 500 --seed 0 --out results/campaign
 
 ablation: $(STAMP)  ## each neural controller against its frozen twin, PD, the observer, exact: results/ablation/summary.md
 	$(BIN)/fjm warm neural model-neural exact pd

@@ -113,7 +113,9 @@ class Summary:
 
 # --------------------------------------------------------------------------- the inputs
 def shipped() -> list[Path]:
-    return sorted(p for p in CONFIGS.glob("*/*.yaml") if p.parent.name != "scenarios")
+    return sorted(
+        p for p in CONFIGS.glob("*/*.yaml") if p.parent.name not in ("scenarios", "campaigns")
+    )
 
 
 def scenarios() -> list[Path]:

@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 from fjm_cli.cli.main import app
 
 COMMANDS = ["run", "compare", "sweep", "scenarios", "tune", "plot", "validate", "collect",
-            "export", "list", "warm"]  # fmt: skip
+            "export", "list", "warm", "campaign"]  # fmt: skip
 
 
 @pytest.mark.parametrize("command", COMMANDS)

@@ -9,6 +9,7 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 from fjm_cli import __version__
+from fjm_cli.cli.campaign import campaign
 from fjm_cli.cli.collect import collect
 from fjm_cli.cli.common import handle_sigterm, required
 from fjm_cli.cli.compare import compare
@@ -132,6 +133,7 @@ app.command(cls=_PlainHelp)(required("experiments")(compare))
 app.command(cls=_PlainHelp)(required("experiment")(sweep))
 app.command(cls=_PlainHelp)(required("controllers")(scenarios))
 app.command(cls=_PlainHelp)(required("experiment")(tune))
+app.command(cls=_PlainHelp)(required("experiments")(campaign))
 app.command(cls=_PlainHelp)(required("paths")(plot))
 app.command(cls=_PlainHelp)(required("experiment")(validate))
 app.command(cls=_PlainHelp)(required("folders")(collect))

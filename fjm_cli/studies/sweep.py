@@ -148,9 +148,10 @@ class Spec:
     params: tuple[Param, ...]
     random: int | None = None
     seed: int = 0
+    table: tuple[tuple[Any, ...], ...] | None = None  # given points (a campaign's draws)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "params": [
                 {"path": p.label, "values": list(p.values)}
                 if not p.is_range
@@ -160,6 +161,9 @@ class Spec:
             "random": self.random,
             "seed": self.seed,
         }
+        if self.table is not None:
+            out["points"] = [list(v) for v in self.table]
+        return out
 
 
 def parse_spec(
@@ -251,11 +255,15 @@ class Points:
         self._random: list[tuple[Any, ...]] | None = None
 
     def __len__(self) -> int:
+        if self.spec.table is not None:
+            return len(self.spec.table)
         return self.spec.random if self.spec.random is not None else math.prod(self.sizes)
 
     def __getitem__(self, i: int) -> tuple[Any, ...]:
         if not 0 <= i < len(self):
             raise IndexError(i)
+        if self.spec.table is not None:
+            return self.spec.table[i]
         if self.spec.random is not None:
             return self._draws()[i]
         out = []
@@ -265,6 +273,8 @@ class Points:
         return tuple(reversed(out))
 
     def __iter__(self) -> Iterator[tuple[Any, ...]]:
+        if self.spec.table is not None:
+            return iter(self.spec.table)
         if self.spec.random is not None:
             return iter(self._draws())
         return itertools.product(*(p.values for p in self.spec.params))
@@ -608,14 +618,16 @@ def run_sweep(
     on_progress: Callable[[Progress], None] | None = None,
     overlays: list[str | Path] | None = None,
     batch: int | None = None,
+    spec: Spec | None = None,
 ) -> tuple[SweepFolder, Progress]:
-    """Run (or continue) a sweep into ``out``."""
+    """Run (or continue) a sweep into ``out``: the grid or random points of ``specs``, or the
+    given points of ``spec`` (a campaign's draws)."""
     from fjm_cli.io.config import apply_overrides, read_with_overlays
 
     source = " + ".join([str(base_path), *map(str, overlays or [])])
     raw = apply_overrides(read_with_overlays(base_path, overlays), overrides or [], source)
     base = validate(raw, source).to_dict()
-    spec = parse_spec(specs, base, random, seed)
+    spec = spec or parse_spec(specs, base, random, seed)
     if jobs is not None and jobs < 1:
         raise SweepError(f"--jobs {jobs}: needs at least 1 worker")
     points = Points(spec)
