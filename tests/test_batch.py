@@ -15,8 +15,9 @@ from fjm_cli.sim.simulation import simulate
 
 
 def varied(
-    n: int, seed: int, rbf: bool = False, shared_ref: bool = True, drift: bool = False
-) -> list:
+    n: int, seed: int, rbf: bool = False, shared_ref: bool = True, drift: bool = False,
+    error_bound: bool = False,
+) -> list:  # fmt: skip
     """n experiments of one structure with every parameter drawn; some diverge (a link offset
     at t = 0 makes the paper's controller diverge within a second: 0.05 rad the CNN, 1 rad
     the RBF)."""
@@ -48,6 +49,8 @@ def varied(
                     "mass": {"steps": [{"time": float(rng.uniform(0.1, 1.0)), "change": 0.5}]},
                 }
             }
+        if error_bound and i % 3 == 1:  # a tracking-error bound some points cross, at times
+            e["simulation"]["error_bound"] = float(rng.uniform(0.02, 0.033))
         if not shared_ref:
             e["reference"] = {
                 "kind": "multisine",
@@ -61,19 +64,22 @@ def varied(
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref", "drift"),
-    [(False, True, False), (False, False, False), (True, True, False), (False, True, True)],
-    ids=["cnn", "refs", "rbf", "varying-parameters"],
-)
-def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref, drift):
-    exps = varied(12, 1, rbf, shared_ref, drift)
+    ("rbf", "shared_ref", "drift", "error_bound"),
+    [(False, True, False, False), (False, False, False, False), (True, True, False, False),
+     (False, True, True, False), (False, True, False, True)],
+    ids=["cnn", "refs", "rbf", "varying-parameters", "error-bound"],
+)  # fmt: skip
+def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref, drift, error_bound):
+    exps = varied(12, 1, rbf, shared_ref, drift, error_bound)
     assert len({batch.batch_key(e) for e in exps}) == 1
     got = batch.run_batch(exps)
     want = [simulate(e, record=False).metrics for e in exps]
-    assert got == want  # every metric, status, t_end and diverged_at, bit for bit
+    assert got == want  # every metric, status, t_end, diverged_at and reason, bit for bit
     statuses = {m["status"] for m in got}
     assert statuses == {"ok", "diverged"}  # divergence inside the batch, neighbours unharmed
     assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
+    if error_bound:
+        assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
 
 
 def test_without_noalias_the_same_bits():

@@ -164,3 +164,16 @@ def test_every_python_block_runs(workdir):
             [sys.executable, "-c", code], cwd=workdir, capture_output=True, text=True
         )
         assert out.returncode == 0, (code, out.stderr[-2000:])
+
+
+def test_the_space_example_is_a_valid_space(tmp_path):
+    from fjm_cli.studies.campaign import load_space
+
+    (example,) = [b for b in blocks("yaml") if b.startswith("name: my-space")]
+    f = tmp_path / "space.yaml"
+    f.write_text(example)
+    space = load_space(f)
+    assert [d.path for d in space.dists] == [
+        "uncertainty.parameters.mass.steps.0.change",
+        "reference.amplitude",
+    ]

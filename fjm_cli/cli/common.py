@@ -20,6 +20,9 @@ from fjm_cli.io.atomic import OutputDirError
 from fjm_cli.io.config import ExperimentError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
+# units of the metrics.json keys beside the metrics: times, and the step metrics of moves
+EXTRA_UNITS = {"t_end": "s", "diverged_at": "s", "overshoot": "%", "rise_time": "s",
+               "settling_time": "s"}  # fmt: skip
 
 # No markup: messages hold paths, field lists and install hints with brackets ("[tune]"),
 # which rich would take as markup and drop. Colour goes through ``labelled`` instead.
@@ -253,7 +256,7 @@ def metrics_table(metrics: dict[str, Any], title: str) -> Table:
         if k == "per_joint":
             continue
         joints = [fmt(x) for x in per[k]] if k in per else [""] * n
-        unit = METRIC_UNITS.get(k, "s" if k in {"t_end", "diverged_at"} else "")
+        unit = METRIC_UNITS.get(k, EXTRA_UNITS.get(k, ""))
         t.add_row(k, fmt(v), *joints, unit)
     return t
 

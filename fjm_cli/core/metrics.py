@@ -47,6 +47,17 @@ def accumulate(acc: np.ndarray, t: float, e: float, tau: float, ss_from: float) 
     acc[COUNT] += 1
 
 
+@jit
+def error_beyond(acc: np.ndarray, bound: float) -> bool:
+    """Whether the largest |e1| so far is beyond ``bound`` (or not finite), for any joint:
+    ``acc`` is one accumulator, or one per joint (a view, so nothing allocates)."""
+    flat = acc.reshape(-1)
+    for j in range(flat.shape[0] // N_ACC):  # noqa: SIM110 (numba: no generator here)
+        if not flat[j * N_ACC + MAX_E] <= bound:
+            return True
+    return False
+
+
 def finalize(acc: np.ndarray, t0: float = 0.0) -> dict[str, float | None]:
     """The metric values of an accumulator; rmse = sqrt(ISE / duration)."""
     duration = acc[T_PREV] - t0

@@ -13,6 +13,9 @@ import numpy as np
 from fjm_cli.core.jit import jit
 
 SINE = 0  # sum of sines: q_ld = offset + sum_i A_i sin(w_i t + phi_i)  ("sine" is one term)
+PIECEWISE = 1  # piecewise polynomial: row i = [t_i, a_0..a_d], q_ld = sum_j a_j (t - t_i)^j
+# on [t_i, t_{i+1}) (the first row also before t_1, the last beyond): point-to-point moves, and
+# the smoothing spline of a recorded trajectory
 
 
 class Reference(NamedTuple):
@@ -50,12 +53,45 @@ def _add_sine(r: tuple, a: float, w: float, s: float, c: float) -> tuple:
     )
 
 
+def piecewise(rows: np.ndarray) -> Reference:
+    """A PIECEWISE reference from rows [t_i, a_0, ..., a_d] with t_i increasing."""
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] < 2 or np.any(np.diff(rows[:, 0]) <= 0):
+        raise ValueError("rows must be [t_i, a_0..a_d] with increasing t_i")
+    return Reference(PIECEWISE, rows, 0.0)
+
+
+@jit
+def _piecewise(t: float, rows: np.ndarray) -> tuple[float, float, float, float, float]:
+    """The polynomial of the segment holding t and its derivatives 1..4 (Horner's scheme
+    carried to the derivatives, as in Numerical Recipes' ddpoly)."""
+    lo, hi = 0, rows.shape[0] - 1
+    while lo < hi:  # the last segment that starts at or before t
+        mid = (lo + hi + 1) // 2
+        if rows[mid, 0] <= t:
+            lo = mid
+        else:
+            hi = mid - 1
+    x = t - rows[lo, 0]
+    d0 = d1 = d2 = d3 = d4 = 0.0
+    for j in range(rows.shape[1] - 1, 0, -1):
+        d4 = d4 * x + d3
+        d3 = d3 * x + d2
+        d2 = d2 * x + d1
+        d1 = d1 * x + d0
+        d0 = d0 * x + rows[lo, j]
+    return d0, d1, 2.0 * d2, 6.0 * d3, 24.0 * d4
+
+
 @jit
 def reference_derivatives(
     t: float, kind: int, terms: np.ndarray, offset: float
 ) -> tuple[float, float, float, float, float]:
     """(q_ld, dq_ld, d2q_ld, d3q_ld, d4q_ld) at t."""
     r = (offset, 0.0, 0.0, 0.0, 0.0)
+    if kind == PIECEWISE:
+        p = _piecewise(t, terms)
+        return offset + p[0], p[1], p[2], p[3], p[4]
     if kind == SINE:
         for i in range(terms.shape[0]):
             a, w, ph = terms[i, 0], terms[i, 1], terms[i, 2]
@@ -73,6 +109,14 @@ def half_step_rotations(terms: np.ndarray, h: float) -> np.ndarray:
     return rot
 
 
+def stage_data(ref: Reference, h: float) -> np.ndarray:
+    """The ``rot`` argument of ``reference_stages``: the half-step rotations of the sine
+    terms, or for a PIECEWISE reference h / 2 in rot[0, 0]."""
+    if ref.kind == PIECEWISE:
+        return np.array([[0.5 * h, 0.0]])
+    return half_step_rotations(ref.terms, h)
+
+
 @jit
 def reference_stages(
     t: float, kind: int, terms: np.ndarray, offset: float, rot: np.ndarray
@@ -83,6 +127,13 @@ def reference_stages(
     ``rot = half_step_rotations(terms, h)``: exact up to rounding, with one sin and one cos per
     term and step instead of one of each per stage."""
     r0 = r1 = r2 = (offset, 0.0, 0.0, 0.0, 0.0)
+    if kind == PIECEWISE:
+        half = rot[0, 0]
+        return (
+            reference_derivatives(t, kind, terms, offset),
+            reference_derivatives(t + half, kind, terms, offset),
+            reference_derivatives(t + 2.0 * half, kind, terms, offset),
+        )
     if kind == SINE:
         for i in range(terms.shape[0]):
             a, w, ph = terms[i, 0], terms[i, 1], terms[i, 2]

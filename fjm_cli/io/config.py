@@ -44,11 +44,13 @@ from fjm_cli.io.models import (  # noqa: F401
     NonNegative,
     Plant,
     PlantConfig,
+    PointToPointReference,
     Positive,
     Reference,
     SimulationConfig,
     SineReference,
     SineTerm,
+    TrajectoryReference,
     _Model,
 )
 from fjm_cli.io.overrides import (  # noqa: F401

@@ -23,12 +23,12 @@ from fjm_cli.io.controller_models import (
 from fjm_cli.io.models import (
     ChainPlantConfig,
     Finite,
-    MultisineReference,
     Plant,
     PlantConfig,
     Reference,
     SimulationConfig,
     SineReference,
+    TrajectoryReference,
     _Model,
 )
 from fjm_cli.io.uncertainty_models import (
@@ -81,7 +81,7 @@ class Experiment(_Model):
     def n_joints(self) -> int:
         return len(self.plant.links) if isinstance(self.plant, ChainPlantConfig) else 1
 
-    def references(self) -> list[SineReference | MultisineReference]:
+    def references(self) -> list[Any]:
         """One reference per joint."""
         r = self.reference
         return list(r) if isinstance(r, list) else [r] * self.n_joints
@@ -97,6 +97,22 @@ class Experiment(_Model):
                 if chain
                 else "reference: a list of references is for plant.kind chain"
             )
+        for r in self.references():
+            if chain and r.kind in ("point-to-point", "trajectory"):
+                raise ValueError(
+                    f"reference.kind {r.kind} runs on the single link for now (a chain takes "
+                    "sine or multisine references)"
+                )
+            if isinstance(r, TrajectoryReference):
+                from fjm_cli.io.trajectory import read_samples
+
+                t, _, _ = read_samples(r.file, r.column)
+                d = self.simulation.duration
+                if t[0] > 0.0 or t[-1] < d:
+                    raise ValueError(
+                        f"reference.file {r.file}: its samples span {t[0]!r}-{t[-1]!r} s; they "
+                        f"must cover the run, 0-{d!r} s (simulation.duration)"
+                    )
         if chain and kinds.get(self.controller.kind).build_chain is None:
             on_chain = ", ".join(k for k, v in kinds.KINDS.items() if v.build_chain is not None)
             why = (
@@ -202,11 +218,22 @@ def _loc(loc: tuple[Any, ...]) -> str:
         if isinstance(p, int):
             parts.append(f"[{p}]")
         elif (
-            p in {"sine", "multisine", "chebyshev", "rbf", "single-link", "chain", *kinds.KINDS}
+            p
+            in {
+                "sine",
+                "multisine",
+                "point-to-point",
+                "trajectory",
+                "chebyshev",
+                "rbf",
+                "single-link",
+                "chain",
+                *kinds.KINDS,
+            }
             and parts
         ):
             continue  # discriminator tags pydantic inserts into the path
-        elif str(p).startswith(("list[", "float", "function-")):
+        elif str(p).startswith(("list[", "float", "function-", "tagged-union[")):
             continue
         else:
             parts.append(("." if parts else "") + str(p))
@@ -231,6 +258,8 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         if e["type"] == "extra_forbidden":
             msg = "unknown field"
         got = e.get("input")
+        if e["type"] == "list_type" and isinstance(got, dict) and problems:
+            continue  # the list arm of a mapping-or-list field, after the mapping's own problem
         shown = (
             ""
             if e["type"] in {"missing", "extra_forbidden"} or isinstance(got, dict | list)

@@ -22,6 +22,8 @@ SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("reference (kind: sine)", c.SineReference),
     ("reference (kind: multisine)", c.MultisineReference),
     ("reference.terms[]", c.SineTerm),
+    ("reference (kind: point-to-point)", c.PointToPointReference),
+    ("reference (kind: trajectory)", c.TrajectoryReference),
     ("controller (kind: neural)", c.NeuralController),
     ("controller.gains", c.GainsConfig),
     ("controller.approximator (kind: chebyshev)", c.ChebyshevConfig),

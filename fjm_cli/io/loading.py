@@ -92,6 +92,12 @@ def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
         data = {}
     if not isinstance(data, dict):
         raise ExperimentError(f"{p}: the {what} must be a mapping, got {type(data).__name__}")
+    r = data.get("reference")
+    if isinstance(r, dict) and r.get("kind") == "trajectory" and isinstance(r.get("file"), str):
+        csv_path = Path(r["file"]).expanduser()
+        if not csv_path.is_absolute():  # relative to the file that names it, as a plugin
+            csv_path = resolve_input(p).resolve().parent / csv_path
+            data = {**data, "reference": {**r, "file": os.path.normpath(csv_path)}}
     c = data.get("controller")
     if isinstance(c, dict) and c.get("kind") == "plugin" and isinstance(c.get("module"), str):
         module = Path(c["module"]).expanduser()

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import math
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -107,7 +108,64 @@ class MultisineReference(_Model):
     offset: Finite = Field(0.0, description="[rad]")
 
 
-Reference = Annotated[SineReference | MultisineReference, Field(discriminator="kind")]
+class PointToPointReference(_Model):
+    """Moves from start to target in move_time along the degree-9 polynomial whose derivatives
+    1-4 vanish at both ends, each followed by a dwell; with repeat N, N moves back and forth."""
+
+    kind: Literal["point-to-point"] = Field(description="point-to-point")
+    start: Finite = Field(0.0, description="q0, the angle before the first move [rad]")
+    target: Finite = Field(description="q1, the angle of the first move's end [rad]")
+    move_time: Positive = Field(2.0, description="T, the duration of one move [s]")
+    dwell: NonNegative = Field(3.0, description="the hold after each move [s]")
+    start_time: NonNegative = Field(0.0, description="when the first move starts [s]")
+    repeat: Annotated[int, Field(ge=1, le=10_000)] = Field(
+        1, description="moves, alternately to target and back to start"
+    )
+
+    @model_validator(mode="after")
+    def _moves(self) -> PointToPointReference:
+        if self.target == self.start:
+            raise ValueError("target equals start: there is no move")
+        return self
+
+
+class TrajectoryReference(_Model):
+    """A recorded trajectory: a CSV file of time [s] and angle [rad] (a header line is
+    allowed), fitted by a degree-5 smoothing spline, C^4 (its derivatives feed the laws)."""
+
+    kind: Literal["trajectory"] = Field(description="trajectory")
+    file: str = Field(description="the CSV file, relative to the experiment file")
+    column: Annotated[int, Field(ge=1, le=1000)] = Field(
+        1, description="the column of the angle (column 0 is time)"
+    )
+    smoothing: NonNegative = Field(
+        0.0,
+        description="the spline's s, the sum of squared residuals allowed; 0 interpolates [rad^2]",
+    )
+    sha256: str | None = Field(
+        None,
+        description="checksum of the file, filled in when it is read (an edit is a new experiment)",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _read(cls, data: Any) -> Any:
+        """Check the file (enough samples, time increasing, no NaN) and store its checksum."""
+        if not isinstance(data, dict) or not isinstance(data.get("file"), str):
+            return data
+        from fjm_cli.io.trajectory import read_samples
+
+        column = data.get("column", 1)
+        if not isinstance(column, int) or isinstance(column, bool) or column < 1:
+            return data  # the field's own check names it
+        _, _, sha = read_samples(data["file"], column)
+        return {**data, "sha256": sha}
+
+
+Reference = Annotated[
+    SineReference | MultisineReference | PointToPointReference | TrajectoryReference,
+    Field(discriminator="kind"),
+]
 
 
 class SimulationConfig(_Model):
@@ -119,6 +177,11 @@ class SimulationConfig(_Model):
     )
     divergence_bound: Positive = Field(
         1.0e6, description="a closed-loop state beyond this magnitude counts as diverged"
+    )
+    error_bound: Positive | None = Field(
+        math.pi,
+        description="a tracking error |e1| beyond this counts as diverged (reason: error "
+        "bound); null: no bound [rad]",
     )
 
     @model_validator(mode="after")

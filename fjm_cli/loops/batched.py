@@ -28,7 +28,7 @@ from fjm_cli.core import metrics as mt
 from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.core.jit import jit_batch, jit_inline
-from fjm_cli.loops.rk4 import DIVERGED, OK
+from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND, OK
 from fjm_cli.plants.uncertainty import DRIFT, STEP
 
 
@@ -60,6 +60,7 @@ class BatchParams(NamedTuple):
     rot_c: np.ndarray  # (T, B) cos(w dt / 2)
     ss_from: np.ndarray
     bound: np.ndarray
+    error_bound: np.ndarray  # (B,) [rad] bound of |e1| (inf: none)
     shared_ref: bool  # every point has the same reference: evaluated once, for point 0
     net_kind: int
     order: int
@@ -287,6 +288,14 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
         batch_references(t, P, W.R, True)
         batch_rhs(t, t, Z, W.R[0], P, W, K0)
         batch_accumulate(t, k == 0, P, W)
+        for b in range(B):  # the scalar loop's error_beyond after observing step k
+            if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
+                W.active[b] = 0
+                W.status[b] = ERROR_BOUND
+                W.steps[b] = k
+                n_active -= 1
+                for i in range(nz):
+                    W.kept[i, b] = Z[i, b]
         for i in range(nz):
             for b in range(B):
                 zn[i, b] = Z[i, b]
@@ -326,6 +335,11 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
         batch_references(t, P, W.R, False)
         batch_rhs(t, t, Z, W.R[0], P, W, K0)
         batch_accumulate(t, False, P, W)
+        for b in range(B):
+            if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
+                W.active[b] = 0
+                W.status[b] = ERROR_BOUND
+                n_active -= 1
     return n_active
 
 

@@ -332,15 +332,26 @@ class ChainSystem:
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
         row = k // every - row0 if k % every == 0 else -1
-        st = Stepping(dt, every, row0, ss_from, np.inf)
+        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf)
         self.scratch.R[0] = self.reference(t)
         _observe_once(k, t, z, self.scratch.R[0], self.model(dt), self.ctrl, self.uncertain,
                       self.scratch, st, self.scratch.K[0], row, rec, acc)  # fmt: skip
 
     def run(
-        self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, row0=0
+        self,
+        z,
+        k_start,
+        k_stop,
+        dt,
+        every,
+        ss_from,
+        bound,
+        rec,
+        acc,
+        row0=0,
+        error_bound=np.inf,
     ) -> tuple[int, int]:
-        st = Stepping(dt, every, row0, ss_from, bound)
+        st = Stepping(dt, every, row0, ss_from, bound, error_bound)
         return run_steps(
             z, k_start, k_stop, self.model(dt), self.ctrl, self.uncertain, self.scratch, st,
             rec, acc,

@@ -33,9 +33,11 @@ from typing import Any, NamedTuple
 
 from fjm_cli.core.integrator import N_STAGES, RK4_C, finish_step, stage_argument
 from fjm_cli.core.jit import jit_loop
+from fjm_cli.core.metrics import error_beyond
 
 OK = 0
-DIVERGED = 1
+DIVERGED = 1  # a state beyond simulation.divergence_bound (or not finite)
+ERROR_BOUND = 2  # |e1| beyond simulation.error_bound
 
 
 class Stepping(NamedTuple):
@@ -45,7 +47,8 @@ class Stepping(NamedTuple):
     record_every: int
     row0: int  # the record row of rec[0] (a chunk of the run)
     ss_from: float  # start of the steady-state window [s]
-    bound: float  # divergence bound
+    bound: float  # divergence bound of the state
+    error_bound: float = float("inf")  # [rad] bound of the tracking error |e1|
 
 
 def _part(*args: Any) -> Any:
@@ -62,7 +65,8 @@ def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc)
     ``rec`` (a buffer for one chunk of the run).
 
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
-    component, or one beyond ``bound``) z holds the offending state, reached at t = k dt.
+    component, or one beyond ``bound``) z holds the offending state, reached at t = k dt; a
+    tracking error beyond ``error_bound`` at t_k ends the run there (ERROR_BOUND, k).
     """
     # The RK4 stages use the tableau of fjm_cli.core.integrator (whose stage_state/combine
     # are the generic loops). Classical RK4 has only A[s, s-1] non-zero (checked on import
@@ -86,6 +90,8 @@ def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc)
             next_k += record_every
         refs = references(t, m, w)
         hold = observe(k, t, z, refs, m, c, u, w, st, K0, row, rec, acc)
+        if error_beyond(acc, st.error_bound):
+            return ERROR_BOUND, k
         prev = K0
         for i in range(nz):
             zn[i] = z[i]

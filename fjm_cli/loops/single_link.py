@@ -27,9 +27,9 @@ from fjm_cli.core import metrics as mt
 from fjm_cli.core.jit import jit, jit_inline
 from fjm_cli.core.reference import (
     Reference,
-    half_step_rotations,
     reference_derivatives,
     reference_stages,
+    stage_data,
 )
 from fjm_cli.loops import rk4
 from fjm_cli.loops.rk4 import Stepping
@@ -296,12 +296,11 @@ class LoopSystem:
 
     def stepping_model(self, dt: float) -> LoopModel:
         """The loop model with the reference's terms for step dt."""
-        rot = half_step_rotations(self.ref.terms, dt)
-        return self.model._replace(ref_terms=self.ref.terms, rot=rot)
+        return self.model._replace(ref_terms=self.ref.terms, rot=stage_data(self.ref, dt))
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
         row = k // every - row0 if k % every == 0 else -1
-        st = Stepping(dt, every, row0, ss_from, np.inf)
+        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf)
         r = self.reference(t)
         observe(
             k,
@@ -320,10 +319,22 @@ class LoopSystem:
         )
 
     def run(
-        self, z, k_start, k_stop, dt, every, ss_from, bound, rec, acc, steps=None, row0=0
+        self,
+        z,
+        k_start,
+        k_stop,
+        dt,
+        every,
+        ss_from,
+        bound,
+        rec,
+        acc,
+        steps=None,
+        row0=0,
+        error_bound=np.inf,
     ) -> tuple[int, int]:
         """``run_steps`` on this system (``steps``: another compilation of it, for tests)."""
-        st = Stepping(dt, every, row0, ss_from, bound)
+        st = Stepping(dt, every, row0, ss_from, bound, error_bound)
         return (steps or run_steps)(
             z,
             k_start,

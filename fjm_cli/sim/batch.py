@@ -8,10 +8,15 @@ from typing import Any
 import numpy as np
 
 from fjm_cli.core import metrics as mt
-from fjm_cli.io.config import Experiment, NeuralController, PlantConfig, SineReference
+from fjm_cli.io.config import (
+    Experiment,
+    MultisineReference,
+    NeuralController,
+    PlantConfig,
+    SineReference,
+)
 from fjm_cli.loops.batched import BatchParams, batch_run, new_work
-from fjm_cli.loops.rk4 import DIVERGED
-from fjm_cli.sim.simulation import build, simulate
+from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import param_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
@@ -29,7 +34,7 @@ BATCH_READS = (
     "controller.adaptation.alpha_init", "controller.adaptation.alpha_min",
     "controller.adaptation.floor_rate", "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
-    "simulation.divergence_bound", "uncertainty.parameters",
+    "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
 )  # fmt: skip
 
 
@@ -81,6 +86,8 @@ def batch_key(exp: Experiment) -> tuple | None:
             return None
     unc = exp.uncertainty
     r = exp.reference
+    if not isinstance(r, SineReference | MultisineReference):
+        return None  # the batched loop evaluates sines only
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
     a = c.approximator
     size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
@@ -127,6 +134,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.ascontiguousarray(rot[:, 1]),
         col(lambda e, lp: e.simulation.steady_state_from),
         col(lambda e, lp: e.simulation.divergence_bound),
+        col(lambda e, lp: np.inf if e.simulation.error_bound is None else e.simulation.error_bound),
         all(
             np.array_equal(lp.ref.terms, loops[0].ref.terms)
             and lp.ref.offset == loops[0].ref.offset
@@ -161,12 +169,14 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     batch_run(Z, s.n_steps, s.dt, P, W)
     out = []
     for b in range(B):
-        if W.status[b] == DIVERGED:
+        if W.status[b] in REASONS:
             t_end = round(int(W.steps[b]) * s.dt, 12)
-            m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end}
+            m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end,
+                 "reason": REASONS[int(W.status[b])]}  # fmt: skip
             m.update(dict.fromkeys(mt.METRIC_KEYS))
         else:
-            m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None}
+            m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None,
+                 "reason": None}  # fmt: skip
             m.update(mt.finalize(W.acc[:, b].copy()))
         out.append(m)
     return out

@@ -4,6 +4,7 @@ result."""
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -23,23 +24,26 @@ from fjm_cli.io.config import (
     Experiment,
     ExperimentError,
     ModelNeuralController,
-    MultisineReference,
     NeuralController,
     NoController,
     PDController,
     PluginController,
+    PointToPointReference,
     RBFConfig,
     SineReference,
+    TrajectoryReference,
     load_experiment,
     validate,
 )
 from fjm_cli.io.result import SimResult
 from fjm_cli.loops.chain import ChainSystem
-from fjm_cli.loops.rk4 import DIVERGED
+from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND
 from fjm_cli.loops.single_link import LoopModel, LoopSystem, signals_of
 from fjm_cli.plants import chain
 from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.sim import uncertainty as unc
+
+REASONS = {DIVERGED: "state bound", ERROR_BOUND: "error bound"}  # a diverged run's reason
 
 ProgressFn = Callable[[int, int], None]  # (steps done, steps total)
 CHUNK_STEPS = 25_000
@@ -168,9 +172,19 @@ def build_controller(exp: Experiment, plant: PlantParams) -> tuple[NamedTuple, n
     return kinds.get(exp.controller.kind).build(exp.controller, plant)
 
 
-def _reference(r: SineReference | MultisineReference) -> rf.Reference:
+def _reference(r: Any) -> rf.Reference:
+    """The compiled form of a reference section (``fjm_cli.core.reference``)."""
+    from fjm_cli.io import trajectory as tj
+
     if isinstance(r, SineReference):
         return rf.sine(r.amplitude, r.frequency, r.phase, r.offset)
+    if isinstance(r, PointToPointReference):
+        return rf.piecewise(
+            tj.move_rows(r.start, r.target, r.move_time, r.dwell, r.start_time, r.repeat)
+        )
+    if isinstance(r, TrajectoryReference):
+        t, q, _ = tj.read_samples(r.file, r.column)
+        return rf.piecewise(tj.spline_rows(t, q, r.smoothing))
     terms = r.terms
     return rf.multisine(
         [t.amplitude for t in terms], [t.frequency for t in terms], [t.phase for t in terms],
@@ -313,7 +327,7 @@ def build(exp: Experiment, held: bool = True) -> LoopSystem | ChainSystem:
     model = LoopModel(
         plant=plant, ref_kind=ref.kind, ref_offset=ref.offset, max_torque=max_torque,
         max_rate=max_rate, ref_terms=ref.terms,
-        rot=rf.half_step_rotations(ref.terms, exp.simulation.dt),
+        rot=rf.stage_data(ref, exp.simulation.dt),
     )  # fmt: skip
     x0 = np.asarray(p.initial_state, dtype=np.float64)
     z0 = np.concatenate([x0, zc])
@@ -474,7 +488,23 @@ def simulate(
         sink.start(columns, joints)
     buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, width), np.nan)
     acc = loop.new_accumulator() if joints else mt.new_accumulator()
+    meter = None
+    if record and isinstance(exp.reference, PointToPointReference):
+        from fjm_cli.io import trajectory as tj
+
+        r = exp.reference
+        meter = tj.StepMeter(tj.moves(r.start, r.target, r.move_time, r.dwell, r.start_time,
+                                      r.repeat))  # fmt: skip
+        iq = [name for name, _ in columns].index("q_l")
+
+        def tap(rows: np.ndarray) -> None:
+            meter.feed(rows[:, 0], rows[:, iq])
+            out_rows_.append(rows)
+
+        out_rows_ = out_rows
+        out_rows = types.SimpleNamespace(append=tap)  # type: ignore[assignment]
     status, k, row0 = 0, 0, 0
+    error_bound = np.inf if s.error_bound is None else s.error_bound
     from contextlib import nullcontext
 
     from fjm_cli.sim.notice import compiling
@@ -486,29 +516,34 @@ def simulate(
         with compiling(exp) if k == 0 else nullcontext():
             status, k = loop.run(
                 z, k, stop, s.dt, every, s.steady_state_from, s.divergence_bound, buf, acc,
-                row0=row0,
+                row0=row0, error_bound=error_bound,
             )  # fmt: skip
         rows_end = (k - 1) // every + 1  # rows of the steps observed so far
         out_rows.append(buf[: rows_end - row0])
         row0 = rows_end
         if progress is not None:
             progress(k, n_steps)
-    if status == DIVERGED:
-        t_end = round(k * s.dt, 12)
-        metrics: dict[str, Any] = dict.fromkeys(mt.METRIC_KEYS)
-        state = "diverged"
-        diverged_at: float | None = t_end
-    else:
+    if status == 0:
         if stream is not None:
             loop.held, loop.held_k0 = stream.rows(n_steps, n_steps), n_steps
         loop.observe(n_steps, n_steps * s.dt, s.dt, z, every, s.steady_state_from, buf, acc, row0)
         if n_steps % every == 0:
             out_rows.append(buf[:1])
-        t_end = round(n_steps * s.dt, 12)
+        k = n_steps
+        status = ERROR_BOUND if mt.error_beyond(acc, error_bound) else 0
+    t_end = round(k * s.dt, 12)
+    if status in (DIVERGED, ERROR_BOUND):
+        metrics: dict[str, Any] = dict.fromkeys(mt.METRIC_KEYS)
+        state = "diverged"
+        diverged_at: float | None = t_end
+    else:
         metrics = chain_metrics(acc) if joints else mt.finalize(acc)
+        if meter is not None:
+            metrics.update(meter.metrics())
         state = "ok"
         diverged_at = None
-    out = {"status": state, "t_end": t_end, "diverged_at": diverged_at, **metrics}
+    out = {"status": state, "t_end": t_end, "diverged_at": diverged_at,
+           "reason": REASONS.get(status), **metrics}  # fmt: skip
     signals: dict[str, np.ndarray] = {}
     if memory is not None:
         signals = split_columns(memory.rows[: memory.n], columns, joints)

@@ -41,7 +41,7 @@ from fjm_cli.io.config import (
 
 RESULTS, SPEC, LOCK = "results.csv", "sweep.yaml", ".fjm-lock"
 MAX_POINTS = 1_000_000  # a sweep larger than this is refused before anything is expanded
-STATUS_COLUMNS = ("status", "t_end", "diverged_at", *METRIC_KEYS, "error")
+STATUS_COLUMNS = ("status", "t_end", "diverged_at", "reason", *METRIC_KEYS, "error")
 
 
 class SweepError(ValueError):
