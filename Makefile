@@ -6,7 +6,7 @@ FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 CORE   := $(VENV)/.core
 
-.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain campaign clean
+.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain chain-scenarios campaign clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -130,6 +130,13 @@ chain: $(STAMP)  ## two-link chain: every controller compared, per-joint figures
 		--param '$(GAINS)' --param $(LEAKAGES)
 	$(FJM) sweep configs/chain/2link-pd.yaml --out results/chain/sweep-pd \
 		--param controller.kp=25,50,100,200,400 --param controller.kd=5,10,20,40,80
+
+CHAIN_SCENARIOS := $(sort $(wildcard configs/chain/scenarios/*.yaml))
+
+chain-scenarios: $(STAMP)  ## the two-link chain's controllers under each of configs/chain/scenarios/: results/chain/scenarios/
+	$(BIN)/fjm warm chain-none chain-neural chain-model-neural chain-pd
+	$(FJM) scenarios --out results/chain/scenarios $(CHAIN) \
+		$(foreach s,$(CHAIN_SCENARIOS),--scenario $(s)) --force
 
 TUNED := $(foreach k,1 2 3 4,--param controller.gains.k$(k)=0.5..3.0)
 

@@ -78,6 +78,10 @@ def test_a_campaign_of_known_outcome_gives_the_exact_rates(tmp_path, space):
     assert len(got) == 2 * n and {r["controller"] for r in got} == {pd_name, none_name}
     md = (tmp_path / "c" / "campaign.md").read_text()
     assert f"{n}/{n} (100.0 %)" in md and f"0/{n} (0.0 %)" in md
+    assert (tmp_path / "c" / "campaign_ecdf.png").stat().st_size > 10_000
+    again = fjm("plot", tmp_path / "c", "--format", "pdf")  # the figures again, from the rows
+    assert again.exit_code == 0, again.output
+    assert (tmp_path / "c" / "campaign_pairs.pdf").is_file()
 
 
 def test_common_random_numbers_and_a_draw_rerun_alone(tmp_path, space):

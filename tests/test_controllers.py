@@ -50,6 +50,7 @@ def test_exact_tracking_error_is_the_closed_form_of_de_dt_equals_A_e(plant, x0, 
         4.0,
         {**plant, "initial_state": x0},
         record_every=20,
+        error_bound=None,  # the offset starts' transients pass pi rad; the closed form holds
     )
     r = simulate(exp)
     assert r.ok

@@ -1,5 +1,5 @@
 # Two-link chain, model-neural per joint: the nominal rigid-body model of the whole chain
-# in the known part (README, "The chain"), filtered Chebyshev residuals, the robust CNN's
+# in the known part (docs/chain.md), filtered Chebyshev residuals, the robust CNN's
 # settings (configs/robust/cnn.yaml)
 # Links: the planar two-link arm of Spong & Vidyasagar, "Robot Dynamics and Control" (1989),
 # Fig. 3-6, as modelled by Corke's Robotics Toolbox (mdl_twolink): links of 1 m, each with a

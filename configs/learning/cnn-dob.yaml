@@ -1,5 +1,5 @@
 # Learning CNN with a disturbance observer on the networks' remainder: configs/learning/cnn.yaml
-# plus the observer of configs/learning/dob.yaml (reference/learning.md, "L2 + DOB").
+# plus the observer of configs/learning/dob.yaml.
 name: learning-cnn-dob
 description: "Learning Chebyshev NN + disturbance observer on its remainder"
 plant:

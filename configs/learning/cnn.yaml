@@ -1,5 +1,5 @@
 # Learning CNN: nominal-model backstepping whose Chebyshev networks learn the nominal model's
-# residuals from their prediction error (README "Networks that learn"; reference/learning.md).
+# residuals from their prediction error (docs/controllers.md, "Networks that learn").
 # One setting for every case of make ablation.
 name: learning-cnn
 description: "Nominal-model backstepping + Chebyshev NN on the reference, prediction-error least squares"

@@ -1,6 +1,6 @@
 # Disturbance observer alone: the nominal-model backstepping of configs/learning/cnn.yaml with
 # its networks frozen at zero and an observer of bandwidth 20 1/s on the whole residual
-# (reference/learning.md, "DOB"). The honest anchor beside the learning networks.
+# (the observer alone). The honest anchor beside the learning networks.
 name: dob
 description: "Nominal-model backstepping + disturbance observer, no network"
 plant:

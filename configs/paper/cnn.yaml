@@ -1,6 +1,6 @@
 # The paper's CNN controller, section 4: k1..k4 = 1.75, n = 0.1, eta = 150, Gamma = 250,
 # Chebyshev order 3, x(0) = 0, q_ld = 0.2 sin(t). Plant and alpha_hat settings from Liu's
-# chap6_5 (notes.md). Horizon 30 s with steady state from 15 s: the paper states neither.
+# chap6_5 (docs/paper.md). Horizon 30 s with steady state from 15 s: the paper states neither.
 name: paper-cnn
 description: "Backstepping + Chebyshev NN, the paper's settings"
 plant:

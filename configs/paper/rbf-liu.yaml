@@ -1,6 +1,6 @@
 # Like-for-like RBF: the CNN file with the approximator swapped for Liu's RBF network
 # Chebyshev order 3, x(0) = 0, q_ld = 0.2 sin(t). Plant and alpha_hat settings from Liu's
-# chap6_5 (notes.md). Horizon 30 s with steady state from 15 s: the paper states neither.
+# chap6_5 (docs/paper.md). Horizon 30 s with steady state from 15 s: the paper states neither.
 name: paper-rbf-liu
 description: "Backstepping + RBF NN with Liu's leakage n = 0.01, the paper's 'popular existing approach'"
 plant:

@@ -1,6 +1,6 @@
 # Like-for-like RBF: the CNN file with the approximator swapped for Liu's RBF network
 # Chebyshev order 3, x(0) = 0, q_ld = 0.2 sin(t). Plant and alpha_hat settings from Liu's
-# chap6_5 (notes.md). Horizon 30 s with steady state from 15 s: the paper states neither.
+# chap6_5 (docs/paper.md). Horizon 30 s with steady state from 15 s: the paper states neither.
 name: paper-rbf
 description: "Backstepping + RBF NN (Liu), like for like with the CNN: same gains and leakage"
 plant:

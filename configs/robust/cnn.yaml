@@ -1,5 +1,5 @@
-# Robust CNN: nominal-model backstepping with filtered Chebyshev residuals (README,
-# "model-neural"; reference/robustness.md). One setting for every case of make robust.
+# Robust CNN: nominal-model backstepping with filtered Chebyshev residuals (docs/controllers.md,
+# "The model-neural controller"). One setting for every case of make robust.
 name: robust-cnn
 description: "Nominal-model backstepping + filtered Chebyshev NN residuals, sigma-modified"
 plant:

@@ -107,7 +107,8 @@ def plot(
     figures from their traces, without running anything again:
     fjm plot results/paper-cnn-* results/robust-cnn-* --out results/overlay. For a sweep: the
     metric against the swept parameter, or a stability map for two parameters; with
-    --points 0,4,9 the saved traces of those rows, overlaid like runs.
+    --points 0,4,9 the saved traces of those rows, overlaid like runs. For a campaign: the
+    CDF of max_ss_error per controller and the paired scatter.
 
     A figure never replaces a file that fjm did not write (use --force); if one would,
     nothing is written.
@@ -128,9 +129,17 @@ def plot(
         sweeps = [p for p in paths if p.is_dir() and (p / "sweep.yaml").is_file()]
         if sweeps and len(paths) > 1:
             raise ValueError(f"{sweeps[0]}: a sweep is drawn alone, not over other runs")
-        if points is not None and not sweeps:
+        campaigns = [p for p in paths if p.is_dir() and (p / "campaign.json").is_file()]
+        if campaigns:
+            if len(paths) > 1 or points is not None:
+                raise ValueError(f"{campaigns[0]}: a campaign is drawn alone")
+            from fjm_cli.viz.campaign_plots import campaign_figures
+
+            with staged_files(out or campaigns[0], force) as (tmp, written):
+                written += campaign_figures(campaigns[0], tmp, fmt)
+        elif points is not None and not sweeps:
             raise ValueError(f"--points {points}: names rows of a sweep folder (sweep.yaml)")
-        if sweeps and points is not None:
+        elif sweeps and points is not None:
             from dataclasses import replace
 
             chosen = _sweep_points(sweeps[0], points)
