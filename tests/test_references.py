@@ -141,37 +141,17 @@ def test_a_recorded_trajectory_runs_and_an_edited_file_is_a_new_experiment(tmp_p
 
 def test_the_paper_loop_tracks_a_move_through_the_cli_with_step_metrics(tmp_path):
     move = "reference={kind: point-to-point, target: 0.2, move_time: 2.0, dwell: 3.0, repeat: 2}"
-    res = fjm(
-        "run",
-        "paper/cnn",
-        "--set",
-        move,
-        "--set",
-        "simulation.duration=10.0",
-        "--set",
-        "simulation.steady_state_from=5.0",
-        "--out",
-        tmp_path / "r",
-        "--json",
-    )
-    assert res.exit_code == 0, res.output
-    m = json.loads(res.stdout)["metrics"]
+    sim = ["--set", "simulation.duration=10.0", "--set", "simulation.steady_state_from=5.0"]
+
+    def run(experiment: str, out: str):
+        res = fjm("run", experiment, "--set", move, *sim, "--out", tmp_path / out, "--json")
+        assert res.exit_code == 0, res.output
+        return json.loads(res.stdout)["metrics"]
+
+    m = run("paper/cnn", "r")
     assert m["status"] == "ok" and m["max_ss_error"] < 0.02
     assert 0.0 <= m["overshoot"] < 20.0 and 0.5 < m["rise_time"] < 2.0
-    pd = fjm(
-        "run",
-        "baselines/pd",
-        "--set",
-        move,
-        "--set",
-        "simulation.duration=10.0",
-        "--set",
-        "simulation.steady_state_from=5.0",
-        "--out",
-        tmp_path / "pd",
-        "--json",
-    )
-    p = json.loads(pd.stdout)["metrics"]
+    p = run("baselines/pd", "pd")
     # PD with the exact nominal feed-forward tracks the move itself: the reference's own
     # 10-90 % time T (x90 - x10), s(x10) = 0.1 and s(x90) = 0.9 (at 1 ms samples)
     from scipy.optimize import brentq
