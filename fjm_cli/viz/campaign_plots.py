@@ -38,7 +38,7 @@ def ecdf(rows, names, tolerance: float, out: Path, fmt: str = "png") -> Path:
     (the curve ends below 1 by their share) and the legend counts them."""
     arrays = _arrays(rows, names)
     lo, hi = _limits(arrays)
-    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    fig, ax = plt.subplots(figsize=(9.5, 4.6))
     for i, (n, (_, x)) in enumerate(arrays.items()):
         fails = int(np.sum(~np.isfinite(x)))
         v = np.sort(np.clip(x[np.isfinite(x)], lo, None))
@@ -54,7 +54,7 @@ def ecdf(rows, names, tolerance: float, out: Path, fmt: str = "png") -> Path:
     ax.set_ylabel("share of draws at or below")
     ax.set_title(f"Empirical CDF over {max(x.size for _, x in arrays.values())} paired draws")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the curves
     return _save(fig, out / f"campaign_ecdf.{fmt}")
 
 
