@@ -76,9 +76,10 @@ def paired(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
         # ranks of |d|: a failure against a finite value is the largest difference
         finite = np.abs(d[np.isfinite(d)])
         big = (finite.max() if finite.size else 1.0) * 2 + 1
-        with warnings.catch_warnings():
+        nonzero = np.clip(d[d != 0], -big, big)  # Wilcoxon's own rule: ties at zero drop out
+        with warnings.catch_warnings():  # (done here: older scipy goes approximate with zeros)
             warnings.simplefilter("ignore")
-            p = float(wilcoxon(np.clip(d, -big, big), zero_method="wilcox").pvalue)
+            p = float(wilcoxon(nonzero).pvalue)
     return {"n": int(d.size), "win_rate": wins, "p": p}
 
 
