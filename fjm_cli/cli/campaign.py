@@ -113,11 +113,11 @@ def campaign(
 
             written = campaign_figures(out, out)
     if json_:
-        from fjm_cli.studies.campaign import _finite
+        from fjm_cli.io.atomic import json_safe
 
         p = result.progress
         print_json({"folder": str(out), "runs": p.total, "computed": p.total - p.skipped,
-                    "resumed": p.skipped, **_finite(result.summary)})  # fmt: skip
+                    "resumed": p.skipped, **json_safe(result.summary)[0]})  # fmt: skip
         raise typer.Exit(EXIT_OK)
     if not quiet:
         p = result.progress

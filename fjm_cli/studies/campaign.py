@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from fjm_cli.io.atomic import write_text
+from fjm_cli.io.atomic import json_safe, write_text
 from fjm_cli.io.config import ExperimentError, dump_yaml, is_int_field, set_path, validate
 from fjm_cli.studies.sweep import (
     STATUS_COLUMNS,
@@ -384,7 +384,7 @@ def run_campaign(
     write_rows(out / "results.csv", rows, [d.path for d in space.dists])
     summary = summarize(rows, names, draws, tolerance)
     summary.update(space=space.name, description=space.description, seed=seed)
-    write_text(out / "campaign.json", json.dumps(_finite(summary), indent=1) + "\n")
+    write_text(out / "campaign.json", json.dumps(json_safe(summary)[0], indent=1) + "\n")
     write_text(out / "campaign.md", markdown(summary))
     return Campaign(out, names, rows, summary, prog)
 
@@ -468,17 +468,6 @@ def summarize(
         for pair, adj in zip(pairs, holm([p[m]["p"] for p in pairs]), strict=True):
             pair[m]["p_holm"] = adj
     return {"draws": draws, "tolerance": tolerance, "controllers": per, "pairs": pairs}
-
-
-def _finite(obj: Any) -> Any:
-    """JSON never holds Infinity or NaN: such a number is null (a failure, or no value)."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _g(v: float | None) -> str:
