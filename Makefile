@@ -6,7 +6,7 @@ FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 CORE   := $(VENV)/.core
 
-.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust ablation tune chain chain-scenarios campaign clean
+.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust robust-chain ablation tune chain chain-scenarios campaign clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -122,7 +122,7 @@ ablation: $(STAMP)  ## each neural controller against its frozen twin, PD, the o
 	$(BIN)/python -m fjm_cli.studies.ablation --out results/ablation --scenarios configs/scenarios \
 		--neural $(ABLATION_NEURAL) --anchors $(ABLATION_ANCHORS)
 
-CHAIN := $(sort $(wildcard configs/chain/2link-*.yaml))
+CHAIN := $(filter-out configs/chain/2link-recorded.yaml,$(sort $(wildcard configs/chain/2link-*.yaml)))
 
 chain: $(STAMP)  ## two-link chain: every controller compared, per-joint figures, gain sweeps of the CNN and the PD
 	$(FJM) compare $(CHAIN) --out results/chain/compare --force
@@ -137,6 +137,11 @@ chain-scenarios: $(STAMP)  ## the two-link chain's controllers under each of con
 	$(BIN)/fjm warm chain-none chain-neural chain-model-neural chain-pd
 	$(FJM) scenarios --out results/chain/scenarios $(CHAIN) \
 		$(foreach s,$(CHAIN_SCENARIOS),--scenario $(s)) --force
+
+robust-chain: $(STAMP)  ## make robust on the two-link chain (neural, model-neural, PD): results/robust-chain/
+	$(BIN)/fjm warm chain-neural chain-model-neural chain-pd
+	$(BIN)/python -m fjm_cli.studies.robust --out results/robust-chain configs/chain/2link-neural.yaml \
+		configs/chain/2link-model-neural.yaml configs/chain/2link-pd.yaml -- $(CHAIN_SCENARIOS)
 
 TUNED := $(foreach k,1 2 3 4,--param controller.gains.k$(k)=0.5..3.0)
 

@@ -129,6 +129,9 @@ def shortened(path: Path) -> dict[str, Any]:
     sim.update(dt=1e-3, duration=0.2, steady_state_from=0.1)
     data["simulation"] = sim
     data.pop("reported", None)
+    ref = data.get("reference")
+    if isinstance(ref, dict) and "file" in ref:  # the CSV stays where its experiment names it
+        data["reference"] = {**ref, "file": str(path.parent / ref["file"])}
     for key in ("parameters", "disturbances"):
         section = (data.get("uncertainty") or {}).get(key) or {}
         for v in section.values() if isinstance(section, dict) else []:

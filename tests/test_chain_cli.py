@@ -154,3 +154,48 @@ def test_single_link_rejects_chain_only_fields(tmp_path):
     ]:
         r = invoke("run", src, *args, "--out", tmp_path / "never")
         assert r.exit_code == 2 and message in r.output, r.output
+
+
+def test_the_robust_study_takes_chain_experiments(tmp_path):
+    """``make robust-chain`` as it runs: the study's rows equal ``fjm run`` of the same case,
+    and its amplitude case sets every joint's amplitude (a chain's reference is a list)."""
+    import subprocess
+    import sys
+
+    from fjm_cli.io.config import load_experiment
+    from fjm_cli.studies import robust
+
+    pd = write(tmp_path, arm(), "pd")
+    mn = yaml.safe_load((ROOT / "configs/chain/2link-model-neural.yaml").read_text())
+    mn["simulation"].update(duration=0.2, steady_state_from=0.1, record_every=100)
+    mn = write(tmp_path, mn, "mn")
+    drift = ROOT / "configs/chain/scenarios/stiffness-drift.yaml"
+    tasks = {case: (o, s) for _, case, o, s in robust._tasks(mn, [drift])}
+    assert len(tasks) == 2 + 42 + 6  # the scenario, the amplitude, the grid, the sizes
+    exp = load_experiment(mn, tasks["amplitude-1.0"][1])
+    assert [r.amplitude for r in exp.references()] == [1.0, 1.0]
+    out = tmp_path / "study"
+    cmd = [sys.executable, "-m", "fjm_cli.studies.robust", "--out", out, "--jobs", "2", pd, "--",
+           drift]  # fmt: skip
+    done = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    bad = [*cmd[:-1], ROOT / "configs/chain/scenarios/payload.yaml"]  # its step is at 10 s
+    refused = subprocess.run([str(c) for c in bad], capture_output=True, text=True)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert refused.stderr.count("\n") == 1 and "steps[0].time (10.0) is after" in refused.stderr
+    rows = {r["case"]: r for r in csv_rows(out / "results.csv")}
+    assert set(rows) == {"stiffness-drift", "amplitude-1.0"}
+    r = invoke("run", pd, "--overlay", drift, "--out", tmp_path / "run", "--json")
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)["metrics"]
+    assert float(rows["stiffness-drift"]["max_ss_error"]) == m["max_ss_error"]
+    summary = (out / "summary.md").read_text()
+    line = next(x for x in summary.splitlines() if x.startswith("| 2link-pd |"))
+    assert "| stiffness-drift max ss |" in summary and f"| {m['max_ss_error']:.2g} |" in line
+
+
+def csv_rows(path: Path) -> list[dict]:
+    import csv
+
+    with path.open() as fh:
+        return list(csv.DictReader(fh))

@@ -6,6 +6,7 @@ diverged run."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -235,3 +236,39 @@ def test_the_error_bound_makes_a_spinning_link_diverged_with_its_reason(tmp_path
     )
     b = json.loads(blow.stdout)["metrics"]
     assert blow.exit_code == 1 and b["reason"] == "state bound"
+
+
+def test_a_chain_tracks_moves_and_a_recorded_trajectory_of_one_column_per_joint(tmp_path):
+    """The chain's PD with the rigid-model feed-forward is exact on the nominal chain: it tracks
+    a move per joint to rounding, and the step metrics are the worst joint's (the longer move's
+    10-90 % time). One trajectory mapping reads column 1 + i for joint i: the spline of sampled
+    sines is the sines, and its run tracks as the sine run does."""
+    moves = (
+        "reference=[{kind: point-to-point, target: 0.5, move_time: 2.0, dwell: 2.0, repeat: 2},"
+        " {kind: point-to-point, target: -0.3, move_time: 1.0, dwell: 3.0, repeat: 2}]"
+    )
+    sim = ["--set", "simulation.duration=8.0", "--set", "simulation.steady_state_from=4.0"]
+    res = fjm("run", "chain/2link-pd", "--set", moves, *sim, "-o", tmp_path / "m", "--json")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)["metrics"]
+    assert m["max_abs_error"] < 1e-10 and m["overshoot"] < 1e-6
+    assert m["rise_time"] == pytest.approx(2.0 * 0.3985, abs=0.01)  # not the 1 s move's
+
+    t = np.linspace(0.0, 9.0, 901)
+    rows = "".join(f"{a!r},{0.2 * math.sin(a)!r},{0.2 * math.sin(1.5 * a)!r}\n" for a in t.tolist())
+    (tmp_path / "q.csv").write_text("t,q0,q1\n" + rows)
+    (tmp_path / "rec.yaml").write_text("reference: {kind: trajectory, file: q.csv}\n")
+    rec = fjm("run", "chain/2link-pd", "--overlay", tmp_path / "rec.yaml", *sim,
+              "-o", tmp_path / "r", "--json")  # fmt: skip
+    sine = fjm("run", "chain/2link-pd", *sim, "-o", tmp_path / "s", "--json")
+    assert rec.exit_code == 0 and sine.exit_code == 0, rec.output
+    a, b = (json.loads(r.stdout)["metrics"]["per_joint"] for r in (sine, rec))
+    assert b["itae"] == pytest.approx(a["itae"], rel=1e-3)
+
+    (tmp_path / "one.csv").write_text("t,q0\n" + "".join(r.rsplit(",", 1)[0] + "\n"
+                                                         for r in rows.splitlines()))  # fmt: skip
+    (tmp_path / "one.yaml").write_text("reference: {kind: trajectory, file: one.csv}\n")
+    bad = fjm("validate", "chain/2link-pd", "--overlay", tmp_path / "one.yaml", *sim)
+    assert bad.exit_code == 2
+    line = bad.output.strip().splitlines()[-1]
+    assert "reference of joint 1 (column 2)" in line and "one.csv" in line

@@ -17,7 +17,7 @@ from rich.table import Table
 from rich.text import Text
 
 from fjm_cli.io.atomic import OutputDirError
-from fjm_cli.io.config import ExperimentError
+from fjm_cli.io.yamlio import ExperimentError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 4
 # units of the metrics.json keys beside the metrics: times, and the step metrics of moves

@@ -82,9 +82,14 @@ class Experiment(_Model):
         return len(self.plant.links) if isinstance(self.plant, ChainPlantConfig) else 1
 
     def references(self) -> list[Any]:
-        """One reference per joint."""
+        """One reference per joint. One ``trajectory`` mapping for a chain reads one column
+        per joint: joint i takes column ``column + i``."""
         r = self.reference
-        return list(r) if isinstance(r, list) else [r] * self.n_joints
+        if isinstance(r, list):
+            return list(r)
+        if isinstance(r, TrajectoryReference) and self.is_chain:
+            return [r.model_copy(update={"column": r.column + i}) for i in range(self.n_joints)]
+        return [r] * self.n_joints
 
     @model_validator(mode="after")
     def _fits_the_plant(self) -> Experiment:
@@ -97,21 +102,22 @@ class Experiment(_Model):
                 if chain
                 else "reference: a list of references is for plant.kind chain"
             )
-        for r in self.references():
-            if chain and r.kind in ("point-to-point", "trajectory"):
-                raise ValueError(
-                    f"reference.kind {r.kind} runs on the single link for now (a chain takes "
-                    "sine or multisine references)"
-                )
+        for i, r in enumerate(self.references()):
             if isinstance(r, TrajectoryReference):
                 from fjm_cli.io.trajectory import read_samples
 
-                t, _, _ = read_samples(r.file, r.column)
+                try:
+                    t, _, _ = read_samples(r.file, r.column)
+                except ValueError as err:
+                    if not chain:
+                        raise
+                    raise ValueError(f"reference of joint {i} (column {r.column}): {err}") from None
                 d = self.simulation.duration
                 if t[0] > 0.0 or t[-1] < d:
                     raise ValueError(
-                        f"reference.file {r.file}: its samples span {t[0]!r}-{t[-1]!r} s; they "
-                        f"must cover the run, 0-{d!r} s (simulation.duration)"
+                        f"reference.file {r.file}: its samples span {float(t[0])!r}-"
+                        f"{float(t[-1])!r} s; they must cover the run, 0-{d!r} s "
+                        "(simulation.duration)"
                     )
         if chain and kinds.get(self.controller.kind).build_chain is None:
             on_chain = ", ".join(k for k, v in kinds.KINDS.items() if v.build_chain is not None)

@@ -84,6 +84,19 @@ def parse_yaml_file(path: str | Path, what: str = "experiment") -> Any:
         raise ExperimentError(f"{p}: YAML nested too deeply") from None
 
 
+def _trajectory_file(r: Any, named_in: Path) -> Any:
+    """A trajectory reference's CSV path made relative to the file that names it (as a plugin's)."""
+    if not (
+        isinstance(r, dict) and r.get("kind") == "trajectory" and isinstance(r.get("file"), str)
+    ):
+        return r
+    csv_path = Path(r["file"]).expanduser()
+    if csv_path.is_absolute():
+        return r
+    csv_path = resolve_input(named_in).resolve().parent / csv_path
+    return {**r, "file": os.path.normpath(csv_path)}
+
+
 def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
     """Parse an experiment (or overlay) file to a plain dict (no validation)."""
     p = Path(path)
@@ -93,11 +106,10 @@ def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ExperimentError(f"{p}: the {what} must be a mapping, got {type(data).__name__}")
     r = data.get("reference")
-    if isinstance(r, dict) and r.get("kind") == "trajectory" and isinstance(r.get("file"), str):
-        csv_path = Path(r["file"]).expanduser()
-        if not csv_path.is_absolute():  # relative to the file that names it, as a plugin
-            csv_path = resolve_input(p).resolve().parent / csv_path
-            data = {**data, "reference": {**r, "file": os.path.normpath(csv_path)}}
+    if isinstance(r, list):  # a chain's, one per joint
+        data = {**data, "reference": [_trajectory_file(x, p) for x in r]}
+    elif isinstance(r, dict):
+        data = {**data, "reference": _trajectory_file(r, p)}
     c = data.get("controller")
     if isinstance(c, dict) and c.get("kind") == "plugin" and isinstance(c.get("module"), str):
         module = Path(c["module"]).expanduser()

@@ -25,6 +25,7 @@ from fjm_cli.controllers.backstepping import actuator
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.jit import jit, jit_inline, jit_loop
 from fjm_cli.core.reference import (
+    PIECEWISE,
     SINE,
     half_step_rotations,
     reference_derivatives,
@@ -38,10 +39,11 @@ from fjm_cli.plants.uncertainty import _term, friction_torque
 
 class ChainModel(NamedTuple):
     plant: ch.ChainParams  # nominal
-    ref_terms: np.ndarray  # (m, 3) the sine terms of every joint, joint after joint
+    ref_kind: np.ndarray  # (n,) each joint's reference kind (SINE or PIECEWISE)
+    ref_terms: np.ndarray  # (m, w) every joint's sine terms or polynomial rows, zero-padded
     ref_start: np.ndarray  # (n + 1,) joint i's terms are ref_terms[ref_start[i]:ref_start[i+1]]
     ref_offset: np.ndarray  # (n,)
-    rot: np.ndarray  # half_step_rotations(ref_terms, dt)
+    rot: np.ndarray  # (m, 2) each joint's ``stage_data`` rows, as its terms
     max_torque: np.ndarray  # (n,) inf: no saturation
     max_rate: np.ndarray  # (n,) inf: no rate limit [N m/s]
     rate_limited: bool
@@ -88,7 +90,8 @@ def stage_references(t: float, m: ChainModel, R: np.ndarray) -> None:
     """R[s, i] = joint i's reference derivatives 0..4 at t + RK4_C stage times (0, h/2, h)."""
     for i in range(R.shape[1]):
         a, b = m.ref_start[i], m.ref_start[i + 1]
-        r0, r1, r2 = reference_stages(t, SINE, m.ref_terms[a:b], m.ref_offset[i], m.rot[a:b])
+        kind = m.ref_kind[i]
+        r0, r1, r2 = reference_stages(t, kind, m.ref_terms[a:b], m.ref_offset[i], m.rot[a:b])
         for d in range(5):
             R[0, i, d] = r0[d]
             R[1, i, d] = r1[d]
@@ -268,6 +271,7 @@ class ChainSystem:
     held: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     held_k0: int = 0
     friction: np.ndarray = field(default_factory=_no_terms)
+    ref_kind: np.ndarray | None = None  # (n,) SINE or PIECEWISE per joint; None: all SINE
     scratch: ChainScratch = field(init=False)
 
     def __post_init__(self) -> None:
@@ -275,6 +279,8 @@ class ChainSystem:
         nz = self.z0.shape[0]
         if self.held.shape[0] == 0:
             self.held = np.zeros((0, 6 * n))
+        if self.ref_kind is None:
+            self.ref_kind = np.full(n, SINE, dtype=np.int64)
         work = ch.new_work(n)
         work.links[:] = self.plant.links
         ch.coefficients(work.links, work.mu, work.beta)
@@ -296,11 +302,14 @@ class ChainSystem:
         return np.stack([mt.new_accumulator() for _ in range(self.n_joints)])
 
     def model(self, dt: float) -> ChainModel:
-        rot = half_step_rotations(self.ref_terms, dt)
+        rot = half_step_rotations(self.ref_terms, dt)  # a PIECEWISE joint's rows: h / 2
+        for i in range(self.n_joints):
+            if self.ref_kind[i] == PIECEWISE:
+                rot[self.ref_start[i] : self.ref_start[i + 1]] = (0.5 * dt, 0.0)
         limited = bool(np.isfinite(self.max_rate).any())
         return ChainModel(
-            self.plant, self.ref_terms, self.ref_start, self.ref_offset, rot, self.max_torque,
-            self.max_rate, limited,
+            self.plant, self.ref_kind, self.ref_terms, self.ref_start, self.ref_offset, rot,
+            self.max_torque, self.max_rate, limited,
         )  # fmt: skip
 
     @property
@@ -316,7 +325,7 @@ class ChainSystem:
         for i in range(self.n_joints):
             a, b = self.ref_start[i], self.ref_start[i + 1]
             out[i] = reference_derivatives(
-                float(t), SINE, self.ref_terms[a:b], float(self.ref_offset[i])
+                float(t), int(self.ref_kind[i]), self.ref_terms[a:b], float(self.ref_offset[i])
             )
         return out
 

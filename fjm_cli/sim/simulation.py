@@ -277,6 +277,10 @@ def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
     plant = chain.chain_params(links, p.gravity)
     refs = [_reference(r) for r in exp.references()]
     start = np.cumsum([0] + [r.terms.shape[0] for r in refs]).astype(np.int64)
+    width = max(r.terms.shape[1] for r in refs)  # zero-padded: a padded power adds 0 exactly
+    terms = np.zeros((int(start[-1]), width))
+    for i, r in enumerate(refs):
+        terms[start[i] : start[i + 1], : r.terms.shape[1]] = r.terms
     ctrl, zc = build_chain_controller(exp, plant)
     u = exp.uncertainty
     lus = u.links or []
@@ -295,7 +299,7 @@ def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
     return ChainSystem(
         plant,
         ctrl,
-        np.ascontiguousarray(np.concatenate([r.terms for r in refs])),
+        terms,
         start,
         np.array([r.offset for r in refs], dtype=np.float64),
         _per_joint_limit(act.max_torque if act else None, n),
@@ -307,6 +311,7 @@ def build_chain(exp: Experiment, held: bool = True) -> ChainSystem:
         torque_joint,
         unc.held_signals(exp) if held else np.zeros((0, 6 * n)),
         friction=unc.friction_terms(exp),
+        ref_kind=np.array([r.kind for r in refs], dtype=np.int64),
     )
 
 
@@ -419,10 +424,7 @@ def joints_of(loop: LoopSystem | ChainSystem) -> int | None:
 def chain_metrics(acc: np.ndarray) -> dict[str, Any]:
     """Per-joint metrics: each scalar the worst joint (max over joints), and ``per_joint``."""
     per = [mt.finalize(a) for a in acc]
-    out: dict[str, Any] = {}
-    for key in per[0]:
-        vals = [p[key] for p in per]
-        out[key] = None if any(v is None for v in vals) else max(vals)
+    out = _worst(per)
     out["per_joint"] = {key: [p[key] for p in per] for key in per[0]}
     return out
 
@@ -452,6 +454,39 @@ def check_memory(exp: Experiment, trace_in_memory: bool) -> None:
             f"{exp.name}: the run needs {need / 2**30:.2f} GiB of memory, more than the "
             f"{budget / 2**30:.2f} GiB allowed; {hint}"
         )
+
+
+def _step_meters(
+    exp: Experiment, columns: tuple[tuple[str, str], ...], joints: int | None
+) -> dict[int, Any]:
+    """A step meter (``io.trajectory.StepMeter``) per joint with a point-to-point reference,
+    keyed by the record column of that joint's q_l."""
+    from fjm_cli.io import trajectory as tj
+
+    iq = [name for name, _ in columns].index("q_l")
+    out = {}
+    for i, r in enumerate(exp.references()):
+        if isinstance(r, PointToPointReference):
+            col = iq if joints is None else 1 + (iq - 1) * joints + i
+            out[col] = tj.StepMeter(
+                tj.moves(r.start, r.target, r.move_time, r.dwell, r.start_time, r.repeat)
+            )
+    return out
+
+
+def _worst(per: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each key's largest value over ``per`` (None if any is None)."""
+    out: dict[str, Any] = {}
+    for key in per[0]:
+        vals = [p[key] for p in per]
+        out[key] = None if any(v is None for v in vals) else max(vals)
+    return out
+
+
+def _step_metrics(meters: list[Any], joints: int | None) -> dict[str, Any]:
+    """The step metrics of the one meter, or on a chain those of the worst joint with moves."""
+    per = [m.metrics() for m in meters]
+    return per[0] if joints is None else _worst(per)
 
 
 def simulate(
@@ -488,17 +523,12 @@ def simulate(
         sink.start(columns, joints)
     buf = np.full((min(n_steps, CHUNK_STEPS) // every + 2, width), np.nan)
     acc = loop.new_accumulator() if joints else mt.new_accumulator()
-    meter = None
-    if record and isinstance(exp.reference, PointToPointReference):
-        from fjm_cli.io import trajectory as tj
-
-        r = exp.reference
-        meter = tj.StepMeter(tj.moves(r.start, r.target, r.move_time, r.dwell, r.start_time,
-                                      r.repeat))  # fmt: skip
-        iq = [name for name, _ in columns].index("q_l")
+    meters = _step_meters(exp, columns, joints) if record else {}
+    if meters:
 
         def tap(rows: np.ndarray) -> None:
-            meter.feed(rows[:, 0], rows[:, iq])
+            for col, meter in meters.items():
+                meter.feed(rows[:, 0], rows[:, col])
             out_rows_.append(rows)
 
         out_rows_ = out_rows
@@ -538,8 +568,8 @@ def simulate(
         diverged_at: float | None = t_end
     else:
         metrics = chain_metrics(acc) if joints else mt.finalize(acc)
-        if meter is not None:
-            metrics.update(meter.metrics())
+        if meters:
+            metrics.update(_step_metrics(list(meters.values()), joints))
         state = "ok"
         diverged_at = None
     out = {"status": state, "t_end": t_end, "diverged_at": diverged_at,

@@ -1,6 +1,8 @@
 """The robustness study of ``make robust``: every controller on the nominal case, every
 scenario of configs/scenarios/, a reference of amplitude 1.0, the 42-cell gain x leakage (or
 sigma) grid and the network sizes 1-6, with one configuration per controller for every case.
+On chain experiments (``make robust-chain``, with configs/chain/scenarios/) the same, every
+joint's reference at amplitude 1.0 and the worst joint's errors.
 
     python -m fjm_cli.studies.robust --out results/robust CONTROLLER.yaml ... -- SCENARIO.yaml ...
 
@@ -45,13 +47,19 @@ def _tasks(controller: Path, scenarios: list[Path]) -> list[tuple[str, str, list
     from fjm_cli.io import kinds
     from fjm_cli.io.config import read_raw
 
-    c = read_raw(controller).get("controller", {}) or {}
+    raw = read_raw(controller)
+    c = raw.get("controller", {}) or {}
     kind = kinds.get(str(c.get("kind", "neural")))
     net = (c.get("approximator") or {}).get("kind", "chebyshev")
     out: list[tuple[str, str, list, list]] = []
     for sc in sorted(scenarios, key=lambda s: (s.stem != "nominal", s.stem)):
         out.append(("scenario", sc.stem, [sc], []))
-    out.append(("scenario", "amplitude-1.0", [], ["reference.amplitude=1.0"]))
+    ref = raw.get("reference")
+    if isinstance(ref, list):  # a chain's, one per joint: every joint's amplitude
+        amplitude = [f"reference.{i}.amplitude=1.0" for i in range(len(ref))]
+    else:
+        amplitude = ["reference.amplitude=1.0"]
+    out.append(("scenario", "amplitude-1.0", [], amplitude))
     gain_paths = [f"controller.gains.k{i}" for i in range(1, 5)]
     if kind.grid:
         second = kind.grid_second
@@ -109,9 +117,12 @@ def _run(task: tuple[str, str, str, list, list]) -> dict[str, Any]:
 
 
 def run_study(controllers: list[Path], scenarios: list[Path], out: Path, jobs: int | None = None):
+    from fjm_cli.io.config import load_experiment
     from fjm_cli.studies.sweep import _warm_up
 
     tasks = [(str(c), *t) for c in controllers for t in _tasks(c, scenarios)]
+    for c, _, _, overlays, overrides in tasks:  # every case valid before any runs
+        load_experiment(c, overrides, overlays)
     jobs = min(jobs or os.cpu_count() or 1, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
     ctx = get_context("spawn")
@@ -179,7 +190,8 @@ def summarize(rows: list[dict[str, Any]]) -> str:
         cells = [n, itae, tv, *(_cell(by.get((n, c))) for c in cases), g, s]
         lines.append("| " + " | ".join(cells) + " |")
     notes = (
-        "\nmax ss: max |e1| for t >= 15 s [rad]. Grid: k1..k4 together in "
+        "\nmax ss: max |e1| for t >= 15 s [rad] (on a chain, the worst joint's). Grid: k1..k4 "
+        "together in "
         f"{', '.join(map(str, GAINS))} x the leakage n (paper's controller) or sigma "
         f"(model-neural) in {', '.join(map(str, LEAKAGES))}; the exact controller has gains "
         f"only; good means max ss < {GOOD} rad. Sizes: Chebyshev order or RBF nodes. One "
@@ -289,7 +301,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("controllers", nargs="+", type=Path)
     args = parser.parse_args(argv[:i])
-    _, summary = run_study(args.controllers, [Path(s) for s in argv[i + 1 :]], args.out, args.jobs)
+    from fjm_cli.io.config import ExperimentError
+
+    try:
+        _, summary = run_study(args.controllers, [Path(s) for s in argv[i + 1 :]], args.out,
+                               args.jobs)  # fmt: skip
+    except (ExperimentError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(summary)
     print(f"wrote {args.out}/summary.md, results.csv, heatmap_max_ss_error.png")
     return 0
