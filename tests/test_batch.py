@@ -16,7 +16,7 @@ from fjm_cli.sim.simulation import simulate
 
 def varied(
     n: int, seed: int, rbf: bool = False, shared_ref: bool = True, drift: bool = False,
-    error_bound: bool = False,
+    error_bound: bool = False, torques: bool = False,
 ) -> list:  # fmt: skip
     """n experiments of one structure with every parameter drawn; some diverge (a link offset
     at t = 0 makes the paper's controller diverge within a second: 0.05 rad the CNN, 1 rad
@@ -49,6 +49,16 @@ def varied(
                     "mass": {"steps": [{"time": float(rng.uniform(0.1, 1.0)), "change": 0.5}]},
                 }
             }
+        if torques:  # deterministic torques and a torque limit, drawn per point
+            e["uncertainty"] = {
+                "disturbances": {
+                    "link": {"sines": [{"amplitude": float(rng.uniform(0.0, 0.02)),
+                                        "frequency": float(rng.uniform(1.0, 5.0))}],
+                             "steps": [{"time": float(rng.uniform(0.1, 1.0)), "value": 0.01}]},
+                    "motor": {"steps": [{"time": 0.5, "value": float(rng.uniform(-0.05, 0.05))}]},
+                },
+                "actuator": {"max_torque": float(rng.uniform(0.3, 2.0))},
+            }  # fmt: skip
         if error_bound and i % 3 == 1:  # a tracking-error bound some points cross, at times
             e["simulation"]["error_bound"] = float(rng.uniform(0.02, 0.033))
         if not shared_ref:
@@ -64,13 +74,18 @@ def varied(
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref", "drift", "error_bound"),
-    [(False, True, False, False), (False, False, False, False), (True, True, False, False),
-     (False, True, True, False), (False, True, False, True)],
-    ids=["cnn", "refs", "rbf", "varying-parameters", "error-bound"],
+    ("rbf", "shared_ref", "drift", "error_bound", "torques"),
+    [(False, True, False, False, False), (False, False, False, False, False),
+     (True, True, False, False, False), (False, True, True, False, False),
+     (False, True, False, True, False), (False, True, False, False, True),
+     (True, True, True, False, True)],
+    ids=["cnn", "refs", "rbf", "varying-parameters", "error-bound", "torques",
+         "rbf-everything"],
 )  # fmt: skip
-def test_every_point_is_its_scalar_run_to_the_last_bit(rbf, shared_ref, drift, error_bound):
-    exps = varied(12, 1, rbf, shared_ref, drift, error_bound)
+def test_every_point_is_its_scalar_run_to_the_last_bit(
+    rbf, shared_ref, drift, error_bound, torques
+):
+    exps = varied(12, 1, rbf, shared_ref, drift, error_bound, torques)
     assert len({batch.batch_key(e) for e in exps}) == 1
     got = batch.run_batch(exps)
     want = [simulate(e, record=False).metrics for e in exps]

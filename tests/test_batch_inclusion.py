@@ -61,7 +61,7 @@ def experiments(draw) -> dict:
     if "step" in pick:
         unc.setdefault("parameters", {})["mass"] = {"steps": [{"time": 0.1, "change": 0.5}]}
     if "disturbance" in pick:
-        unc["disturbances"] = {"link": {"sine": {"amplitude": 0.01, "frequency": 3.0}}}
+        unc["disturbances"] = {"link": {"sines": [{"amplitude": 0.01, "frequency": 3.0}]}}
     if "noise" in pick:
         unc["noise"] = {"std": [1e-4, 0.0, 1e-4, 0.0], "seed": 3}
     if "actuator" in pick:
@@ -104,10 +104,14 @@ def test_inclusion_decides_what_is_batched() -> None:
     assert batch_key(validate({"controller": {"adaptation": {"leakage": 0.2}}})) is not None
     drift = {"stiffness": {"drift": {"amplitude": 0.1, "frequency": 1.0}}}
     assert batch_key(validate({"uncertainty": {"parameters": drift}})) is not None
+    steps = {"link": {"steps": [{"time": 1.0, "value": 0.1}]}}
+    assert batch_key(validate({"uncertainty": {"disturbances": steps}})) is not None
+    assert batch_key(validate({"uncertainty": {"actuator": {"max_torque": 0.5}}})) is not None
     for unread in (
         {"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}},
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
-        {"uncertainty": {"disturbances": {"link": {"steps": [{"time": 1.0, "value": 0.1}]}}}},
+        {"uncertainty": {"disturbances": {"motor": {"random": {"std": 0.01}}}}},
+        {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
         {"controller": {"kind": "pd"}},
         {"controller": {"kind": "model-neural"}},
     ):

@@ -70,6 +70,11 @@ class BatchParams(NamedTuple):
     term_which: np.ndarray  # (n,) int64: the parameter of each uncertainty.param_terms row
     term_kind: np.ndarray  # (n,) int64: DRIFT, STEP or RAMP
     term_abc: np.ndarray  # (n, 3, B) its a, b, c per point
+    dist_ch: np.ndarray  # (m,) int64: the channel of each torque_terms row (0 link, 1 motor)
+    dist_kind: np.ndarray  # (m,) int64: SINE or STEP
+    dist_abc: np.ndarray  # (m, 3, B) its a, b, c per point [N m]
+    saturated: bool  # every point has a torque limit (uncertainty.actuator.max_torque)
+    max_torque: np.ndarray  # (B,) [N m]
 
 
 class BatchWork(NamedTuple):
@@ -81,7 +86,7 @@ class BatchWork(NamedTuple):
     zs: np.ndarray
     R: np.ndarray  # (3, 5, B) the reference at t, t + dt/2, t + dt
     phi: np.ndarray  # (nb, B)
-    tmp: np.ndarray  # (16, B) per-point intermediates
+    tmp: np.ndarray  # (N_TMP, B) per-point intermediates
     active: np.ndarray  # (B,) 1 while the point is advanced
     status: np.ndarray  # (B,) int64
     steps: np.ndarray  # (B,) int64: completed steps
@@ -90,8 +95,10 @@ class BatchWork(NamedTuple):
     kept: np.ndarray  # (nz, B) the state each diverged point diverged with
 
 
-# rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters)
-E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K = range(15)
+# rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters;
+# D_L, D_M: the disturbance torques on the link and the motor)
+E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M = range(17)
+N_TMP = 17
 
 
 @jit_inline
@@ -133,8 +140,9 @@ def batch_rhs(
 ):  # fmt: skip
     """dZ = f(Z) at stage time t of the step that started at t_step, for every point
     (``loops.single_link.closed_loop_rhs`` with ``controllers.neural_control`` and
-    ``plant.plant_rhs``; the plant's parameters vary as ``uncertainty.plant_at``, no other
-    uncertainty); W.tmp[TAU] and W.tmp[E1] hold each point's torque and e1."""
+    ``plant.plant_rhs``; the plant's parameters vary as ``uncertainty.plant_at``, deterministic
+    torques act as ``uncertainty.torques_at``, the actuator saturates; no random signals);
+    W.tmp[TAU] and W.tmp[E1] hold each point's applied torque and e1."""
     B = Z.shape[1]
     nb = P.nb
     o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
@@ -201,6 +209,9 @@ def batch_rhs(
             dZ[oa, b] = P.floor_rate[b]
         T[LEAK, b] = P.leakage[b] * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)
         T[TAU, b], T[E1, b], T[E2, b], T[E3, b], T[E4, b] = tau, e1, e2, e3, e4
+    if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
+        for b in range(B):
+            T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
     for j in range(nb):  # controller.weight_rate, eq. (33)
         for b in range(B):
             leak = T[LEAK, b]
@@ -209,15 +220,28 @@ def batch_rhs(
             dZ[o3 + j, b] = P.gamma3[b] * (phi[j, b] * T[E4, b] - leak * Z[o3 + j, b])
     for b in range(B):  # the one scalar call per point
         T[SIN, b] = np.sin(Z[0, b])
+    n_dist = P.dist_kind.shape[0]
+    for b in range(B):  # loops.single_link.measure: d = 0.0 + uncertainty.torques_at
+        T[D_L, b] = 0.0
+        T[D_M, b] = 0.0
+    for i in range(n_dist):  # uncertainty.torques_at, row by row
+        row = D_L if P.dist_ch[i] == 0 else D_M
+        if P.dist_kind[i] == STEP:
+            for b in range(B):
+                T[row, b] += P.dist_abc[i, 1, b] if t_step >= P.dist_abc[i, 0, b] else 0.0
+        else:
+            for b in range(B):
+                a, w, c = P.dist_abc[i, 0, b], P.dist_abc[i, 1, b], P.dist_abc[i, 2, b]
+                T[row, b] += a * np.sin(w * t + c)
     n_terms = P.term_kind.shape[0]
     if n_terms == 0:
         for b in range(B):  # plant.plant_rhs, eq. (1)
             spring = P.k[b] * (Z[0, b] - Z[2, b])
             gravity_torque = P.m[b] * P.g[b] * P.l[b] * T[SIN, b]
             dZ[0, b] = Z[1, b]
-            dZ[1, b] = (0.0 - gravity_torque - spring) / P.D[b]
+            dZ[1, b] = ((0.0 + T[D_L, b]) - gravity_torque - spring) / P.D[b]
             dZ[2, b] = Z[3, b]
-            dZ[3, b] = (T[TAU, b] + 0.0 + spring) / P.J[b]
+            dZ[3, b] = (T[TAU, b] + (0.0 + T[D_M, b]) + spring) / P.J[b]
         return
     for r in range(R_D, R_K + 1):  # uncertainty.plant_at: p(t) = p0 (1 + sum of the terms)
         for b in range(B):
@@ -239,9 +263,9 @@ def batch_rhs(
         spring = k * (Z[0, b] - Z[2, b])
         gravity_torque = m * P.g[b] * l * T[SIN, b]
         dZ[0, b] = Z[1, b]
-        dZ[1, b] = (0.0 - gravity_torque - spring) / D
+        dZ[1, b] = ((0.0 + T[D_L, b]) - gravity_torque - spring) / D
         dZ[2, b] = Z[3, b]
-        dZ[3, b] = (T[TAU, b] + 0.0 + spring) / J
+        dZ[3, b] = (T[TAU, b] + (0.0 + T[D_M, b]) + spring) / J
 
 
 @jit_inline
@@ -348,7 +372,7 @@ def new_work(nz: int, nb: int, B: int) -> BatchWork:
     acc[mt.MAX_SS] = -1.0
     return BatchWork(
         np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)),
-        np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((16, B)), np.ones(B, dtype=np.int64),
+        np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((N_TMP, B)), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
         np.zeros((nz, B)),
     )  # fmt: skip

@@ -17,7 +17,7 @@ from fjm_cli.io.config import (
 )
 from fjm_cli.loops.batched import BatchParams, batch_run, new_work
 from fjm_cli.sim.simulation import REASONS, build, simulate
-from fjm_cli.sim.uncertainty import param_terms
+from fjm_cli.sim.uncertainty import has_held_signals, param_terms, torque_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
 
@@ -35,7 +35,10 @@ BATCH_READS = (
     "controller.adaptation.floor_rate", "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
+    "uncertainty.disturbances", "uncertainty.actuator",
 )  # fmt: skip
+# ``uncertainty.disturbances`` holds random torques too, which the batched loop does not draw,
+# and ``uncertainty.actuator`` a rate limit, which it does not apply: batch_key refuses both
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -88,12 +91,18 @@ def batch_key(exp: Experiment) -> tuple | None:
     r = exp.reference
     if not isinstance(r, SineReference | MultisineReference):
         return None  # the batched loop evaluates sines only
+    if has_held_signals(exp):
+        return None  # per-step random signals: the scalar loop streams them
+    if unc.actuator is not None and unc.actuator.max_rate is not None:
+        return None  # the rate limiter holds a torque per step: scalar only
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
     a = c.approximator
     size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
     s = exp.simulation
     varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
-    return (*size, s.dt, s.n_steps, terms, varying)
+    torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
+    saturated = bool(unc.actuator and unc.actuator.max_torque)
+    return (*size, s.dt, s.n_steps, terms, varying, torques, saturated)
 
 
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
@@ -148,6 +157,11 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
         np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),
         np.ascontiguousarray(np.stack([lp.param_terms[:, 2:] for lp in loops], axis=-1)),
+        np.ascontiguousarray(loops[0].torque_terms[:, 0], dtype=np.int64),
+        np.ascontiguousarray(loops[0].torque_terms[:, 1], dtype=np.int64),
+        np.ascontiguousarray(np.stack([lp.torque_terms[:, 2:] for lp in loops], axis=-1)),
+        bool(np.isfinite(loops[0].model.max_torque)),
+        col(lambda e, lp: float(lp.model.max_torque)),
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0
