@@ -37,7 +37,7 @@ def simd_mix() -> dict[str, int]:
     exps = [validate({"name": f"p{i}", "simulation": {"dt": 1e-3, "duration": 0.002,
                       "steady_state_from": 0.0}}) for i in range(2)]  # fmt: skip
     P, Z = batch._params(exps)
-    fresh(Z, 2, 1e-3, P, new_work(Z.shape[0], P.nb, 2))
+    fresh(Z, 0, 2, 2, 1e-3, P, new_work(Z.shape[0], P.nb, 2))
     asm = fresh.inspect_asm(fresh.signatures[0])
     count = {}
     for kind, pattern in (

@@ -97,6 +97,31 @@ def test_every_point_is_its_scalar_run_to_the_last_bit(
         assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
 
 
+def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch):
+    """Once half the lanes have diverged the batch goes on with the others only
+    (``loops.batched.compact``, checked every COMPACT_EVERY steps, here 500): every point
+    still equals its scalar run, and the batch did shrink."""
+    from fjm_cli.loops import batched
+
+    exps = varied(12, 3, torques=True)
+    for i in range(9):  # nine of twelve start off the reference and diverge, at their times
+        d = exps[i].to_dict()
+        d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
+        exps[i] = validate(d)
+    sizes = []
+
+    def spy(Z, P, W, keep):
+        sizes.append(keep.size)
+        return batched.compact(Z, P, W, keep)
+
+    monkeypatch.setattr(batch, "COMPACT_EVERY", 500)
+    monkeypatch.setattr(batch, "compact", spy)
+    got = batch.run_batch(exps)
+    assert got == [simulate(e, record=False).metrics for e in exps]
+    assert sizes and sizes[0] <= 6 and sizes == sorted(sizes, reverse=True) and sizes[-1] >= 1
+    assert sum(m["status"] == "diverged" for m in got) >= 9
+
+
 def test_without_noalias_the_same_bits():
     """The batched loop compiled without the private noalias flag (the fallback) agrees."""
     from numba import njit
@@ -110,7 +135,8 @@ def test_without_noalias_the_same_bits():
     for fn in (batch_run, plain):
         W = new_work(Z.shape[0], P.nb, len(exps))
         z = Z.copy()
-        fn(z, exps[0].simulation.n_steps, exps[0].simulation.dt, P, W)
+        n = exps[0].simulation.n_steps
+        fn(z, 0, n, n, exps[0].simulation.dt, P, W)
         results.append((z, W.acc.copy(), W.steps.copy()))
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)

@@ -297,15 +297,19 @@ def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> Non
 
 
 @jit_batch
-def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWork) -> int:
-    """Advance every point over steps 0..n_steps-1, then observe t_n (the final metrics
-    sample of ``simulation.simulate``). Returns how many points are still bounded."""
+def batch_run(
+    Z: np.ndarray, k_start: int, k_stop: int, n_steps: int, dt: float, P: BatchParams,
+    W: BatchWork,
+) -> int:  # fmt: skip
+    """Advance every point over steps k_start..k_stop-1; when k_stop is n_steps, also observe
+    t_n (the final metrics sample of ``simulation.simulate``). Returns how many points are
+    still bounded."""
     nz, B = Z.shape[0], Z.shape[1]
     K0, Ks, zn, zs = W.K0, W.Ks, W.zn, W.zs
     n_active = 0
     for b in range(B):
         n_active += W.active[b]
-    for k in range(n_steps):
+    for k in range(k_start, k_stop):
         if n_active == 0:
             break
         t = k * dt
@@ -348,6 +352,8 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
                 n_active -= 1
                 for i in range(nz):
                     W.kept[i, b] = Z[i, b]
+    if k_stop < n_steps:
+        return n_active
     for b in range(B):
         if W.active[b] != 0:
             W.steps[b] = n_steps
@@ -365,6 +371,32 @@ def batch_run(Z: np.ndarray, n_steps: int, dt: float, P: BatchParams, W: BatchWo
                 W.status[b] = ERROR_BOUND
                 n_active -= 1
     return n_active
+
+
+# BatchParams fields shared by every point (the rest have the points as their last axis)
+SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
+                    "dist_ch", "dist_kind", "saturated"})  # fmt: skip
+# BatchWork fields that carry a point's state from step to step (the rest are scratch)
+CARRIED = ("active", "status", "steps", "acc", "kept")
+
+
+def compact(Z: np.ndarray, P: BatchParams, W: BatchWork, keep: np.ndarray):
+    """(Z, P, W) of the lanes ``keep`` only (a lane's arithmetic does not depend on its
+    neighbours, so its bits do not change)."""
+    B = Z.shape[1]
+
+    def take(name: str, a):
+        if name in SHARED:
+            return a
+        if not (isinstance(a, np.ndarray) and a.shape[-1] == B):
+            raise AssertionError(f"BatchParams.{name} is neither shared nor per point")
+        return np.ascontiguousarray(a[..., keep])
+
+    P2 = BatchParams(*(take(n, getattr(P, n)) for n in BatchParams._fields))
+    W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size)
+    for name in CARRIED:
+        getattr(W2, name)[...] = getattr(W, name)[..., keep]
+    return np.ascontiguousarray(Z[:, keep]), P2, W2
 
 
 def new_work(nz: int, nb: int, B: int) -> BatchWork:

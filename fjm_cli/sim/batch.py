@@ -15,11 +15,14 @@ from fjm_cli.io.config import (
     PlantConfig,
     SineReference,
 )
-from fjm_cli.loops.batched import BatchParams, batch_run, new_work
+from fjm_cli.loops.batched import BatchParams, batch_run, compact, new_work
 from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import has_held_signals, param_terms, torque_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
+# Steps between checks for diverged lanes: once half the lanes are done, the batch goes on
+# with the others only (a diverged lane would otherwise compute to the end, unread)
+COMPACT_EVERY = 4096
 
 
 # What the batched loop reads (``_params`` and ``batch_run``), by path prefix. A point is batched
@@ -180,20 +183,39 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     B = len(exps)
     W = new_work(Z.shape[0], P.nb, B)
     s = exps[0].simulation
-    batch_run(Z, s.n_steps, s.dt, P, W)
-    out = []
-    for b in range(B):
-        if W.status[b] in REASONS:
-            t_end = round(int(W.steps[b]) * s.dt, 12)
-            m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end,
-                 "reason": REASONS[int(W.status[b])]}  # fmt: skip
-            m.update(dict.fromkeys(mt.METRIC_KEYS))
-        else:
-            m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None,
-                 "reason": None}  # fmt: skip
-            m.update(mt.finalize(W.acc[:, b].copy()))
-        out.append(m)
-    return out
+    lanes = np.arange(B)  # the point of each lane
+    out: list[dict[str, Any] | None] = [None] * B
+    k = 0
+    while k < s.n_steps:
+        stop = min(s.n_steps, k + COMPACT_EVERY)
+        live = batch_run(Z, k, stop, s.n_steps, s.dt, P, W)
+        k = stop
+        if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
+            done = np.flatnonzero(W.active == 0)
+            for b in done:
+                out[lanes[b]] = _metrics(W, b, s)
+            keep = np.flatnonzero(W.active != 0)
+            Z, P, W = compact(Z, P, W, keep)
+            lanes = lanes[keep]
+        if live == 0:
+            break
+    for b, point in enumerate(lanes):
+        out[point] = _metrics(W, b, s)
+    return out  # type: ignore[return-value]
+
+
+def _metrics(W: Any, b: int, s: Any) -> dict[str, Any]:
+    """The metrics.json content of lane b (``simulation.simulate``'s, the same keys)."""
+    if W.status[b] in REASONS:
+        t_end = round(int(W.steps[b]) * s.dt, 12)
+        m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end,
+             "reason": REASONS[int(W.status[b])]}  # fmt: skip
+        m.update(dict.fromkeys(mt.METRIC_KEYS))
+        return m
+    m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None,
+         "reason": None}  # fmt: skip
+    m.update(mt.finalize(W.acc[:, b].copy()))
+    return m
 
 
 def run_many(exps: list[Experiment], max_batch: int = MAX_BATCH) -> list[dict[str, Any]]:
