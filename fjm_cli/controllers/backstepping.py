@@ -1,7 +1,7 @@
 """Backstepping control law eq. (6)-(26) and the adaptive laws eq. (33) and (39).
 
 The paper's printed Delta1 (eq. 18) and eps1 (eq. 24) garble the derivative orders of q_ld
-(notes.md). The expressions below are re-derived from (7), (12) and (19); r[j] = d^j q_ld/dt^j.
+(docs/paper.md). The expressions below are re-derived from (7), (12) and (19); r[j] = d^j q_ld/dt^j.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ Kinds:
   single-link law (``controllers.neural_joint``) on its own four states, with its own
   networks, and the coupling is left to them.
 - ``ModelNeuralChainCtl``: the single-link model-neural design per joint, whose known part
-  is the nominal rigid-body model of the whole chain (README, "The chain").
+  is the nominal rigid-body model of the whole chain (docs/chain.md).
 - ``PDChainCtl``: gravity-compensated motor PD with rigid-model feed-forward:
   theta_d = q_d + K^-1 (M(q_d) q_d'' + C(q_d, q_d') q_d' + g(q_d)),
   tau = J theta_d'' + K (theta_d - q_d) + kp (theta_d - theta) + kd (theta_d' - theta'),

@@ -1,6 +1,6 @@
-"""Nominal-model backstepping with filtered neural residuals (``reference/robustness.md``),
-derived in the README, with two ways to learn (``adaptation.law``): ``tracking`` (the weights
-follow e2 and e4, sigma-modified) and ``prediction-error`` (``reference/learning.md``: the
+"""Nominal-model backstepping with filtered neural residuals, derived in docs/controllers.md,
+with two ways to learn (``adaptation.law``): ``tracking`` (the weights follow e2 and e4,
+sigma-modified) and ``prediction-error`` (docs/controllers.md, "Networks that learn": the
 networks are fitted to filtered residuals of the nominal model by least squares with
 regularised forgetting), and an optional disturbance observer on the networks' remainder.
 
@@ -94,7 +94,7 @@ LEARNING_SIGNALS: tuple[tuple[str, str], ...] = (
 def model_neural_steps(
     x1, x2, x3, x4, r, g: Gains, b0, a_hat, g0, g1, g2, f1, df1, ddf1, f2
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """The four steps of the model-neural law (README) for one joint whose known link
+    """The four steps of the model-neural law (docs/controllers.md) for one joint whose known link
     acceleration is b0 (x3 - x1) - g0, with g1, g2 the first two time derivatives of g0
     (along a_hat), f1, df1, ddf1 the link residual's filter and f2 the motor residual's.
     Returns (v, e2, e3, e4, x2d, X3d, X4d, dX3d_known, dX4d_known)."""
@@ -151,7 +151,7 @@ class ModelNeuralLaw(NamedTuple):
 
 @jit
 def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> ModelNeuralLaw:
-    """The nominal-model backstepping (README, "model-neural"). With A(x) = b0 (x3 - x1)
+    """The nominal-model backstepping (docs/controllers.md). With A(x) = b0 (x3 - x1)
     - c0 sin x1 the nominal link acceleration and f1_hat the filtered link residual,
     a_hat = A + f1_hat estimates the link acceleration. Steps:
       e1 = x1 - q_ld, x2d = q_ld' - k1 e1, e2 = x2 - x2d;
@@ -248,7 +248,7 @@ def learning_targets(c: ModelNeuralCtl, z, xm, law: ModelNeuralLaw) -> tuple[flo
 
 @jit
 def prediction_error_rates(c: ModelNeuralCtl, z, dz, xm, law: ModelNeuralLaw) -> None:
-    """The prediction-error law (``reference/learning.md``), for i = 1, 2:
+    """The prediction-error law (docs/controllers.md, "Networks that learn"), for i = 1, 2:
     eps_i = W_i' phif - y_i, m^2 = 1 + phif' phif, dW_i/dt = -P_i phif eps_i / m^2,
     dP_i/dt = beta (P_i - P_i^2 / p0) - P_i phif phif' P_i / m^2, and the filters
     z2, Af, z4, Bf, phif (all lam / (s + lam)). P_i stays symmetric to the bit (both

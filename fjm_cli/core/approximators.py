@@ -15,7 +15,7 @@ from fjm_cli.core.jit import jit
 
 CHEBYSHEV = 0
 RBF = 1
-N_INPUTS = 4  # the networks take the plant state x as input (notes.md)
+N_INPUTS = 4  # the networks take the plant state x as input (docs/paper.md)
 
 
 class Network(NamedTuple):
@@ -151,7 +151,7 @@ def reference_basis(
     ratio: float,
     out: np.ndarray,
 ) -> None:
-    """phi of the reference (``reference/learning.md``): of u = (tanh(q_ld / s_0),
+    """phi of the reference (docs/controllers.md, "Networks that learn"): of u = (tanh(q_ld / s_0),
     tanh(q_ld' / s_1)), either (1, T1..Tn(u_0), T1..Tn(u_1)) (Chebyshev, eq. 3-4) or the
     Gaussians of the RBF centres' first two coordinates; then ``n_coulomb`` smooth Coulomb-like
     terms tanh(q_ld' / (v0 ratio^j)), j = 0..n_coulomb - 1. The state never enters, so the

@@ -1,4 +1,4 @@
-"""The metrics.json keys of DESIGN.md and their units (no numba: the shell imports this)."""
+"""The metrics.json keys (docs/files.md) and their units (no numba: the shell imports this)."""
 
 METRIC_KEYS = (
     "itae",

@@ -1,4 +1,4 @@
-"""Tracking metrics of DESIGN.md, accumulated step by step over every integration step.
+"""Tracking metrics (docs/files.md), accumulated step by step over every integration step.
 
 Integrals use the trapezoidal rule on the step grid (second order in dt); e = e1 = q_l - q_ld.
 ``tau_variation`` is the total variation of the applied torque per second: the sum over every

@@ -134,7 +134,7 @@ class PDController(_Model):
 
 class ModelNeuralAdaptation(_Model):
     """law tracking: dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W), e = e2 (link) or e4
-    (motor). law prediction-error (reference/learning.md): each network is fitted to its
+    (motor). law prediction-error (docs/controllers.md): each network is fitted to its
     filtered residual y by least squares with regularised forgetting,
     dW/dt = -P phif (W' phif - y) / m^2, dP/dt = beta (P - P^2/p0) - P phif phif' P / m^2."""
 
@@ -158,7 +158,7 @@ class ModelNeuralAdaptation(_Model):
 
 class Observer(_Model):
     """Disturbance observer on the networks' remainders: E1 = N1 + lo (x2 - z2o) - Ao,
-    Ao' = lo (A + N1 - Ao), the motor side alike (reference/learning.md)."""
+    Ao' = lo (A + N1 - Ao), the motor side alike (docs/controllers.md)."""
 
     bandwidth: Positive = Field(20.0, description="lo [1/s]")
 

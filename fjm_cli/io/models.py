@@ -1,4 +1,5 @@
-"""The pydantic models of the plant, the reference and the simulation sections (DESIGN.md)."""
+"""The pydantic models of the plant, the reference and the simulation sections
+(docs/experiment-files.md)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ class _Model(BaseModel):
 
 
 class PlantConfig(_Model):
-    """Single-link flexible joint, eq. (1). Defaults are Liu's chap6_5 values (notes.md)."""
+    """Single-link flexible joint, eq. (1). Defaults are Liu's chap6_5 values (docs/paper.md)."""
 
     kind: Literal["single-link"] = Field("single-link", description="single-link (the default)")
     link_inertia: Positive = Field(1.35e-3, description="D, link inertia [kg m^2]")

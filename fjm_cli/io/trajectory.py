@@ -52,10 +52,29 @@ def moves(start: float, target: float, move: float, dwell: float, t0: float,
     return out
 
 
+_READ: dict[tuple, tuple[np.ndarray, np.ndarray, str]] = {}  # the last few files read
+
+
 def read_samples(path: str | Path, column: int) -> tuple[np.ndarray, np.ndarray, str]:
     """(time, angle, sha256) of a trajectory CSV; a ValueError of one line otherwise. A first
-    line that is not numbers is a header."""
+    line that is not numbers is a header. Validating, checking the run's span and building
+    the loop each ask for the file: it is read once per (path, column, mtime, size)."""
     p = Path(path)
+    try:
+        st = p.stat()
+    except OSError:
+        return _read_samples(p, column)  # its own one-line error
+    key = (str(p.resolve()), column, st.st_mtime_ns, st.st_size)
+    if key not in _READ:
+        if len(_READ) >= 4:
+            _READ.pop(next(iter(_READ)))
+        t, q, sha = _read_samples(p, column)
+        t.flags.writeable = q.flags.writeable = False
+        _READ[key] = (t, q, sha)
+    return _READ[key]
+
+
+def _read_samples(p: Path, column: int) -> tuple[np.ndarray, np.ndarray, str]:
     try:
         raw = p.read_bytes()
     except OSError as err:
@@ -88,7 +107,9 @@ def read_samples(path: str | Path, column: int) -> tuple[np.ndarray, np.ndarray,
         raise ValueError(f"{p}: row {bad + 1} holds NaN or inf")
     if np.any(np.diff(t_a) <= 0):
         bad = int(np.flatnonzero(np.diff(t_a) <= 0)[0])
-        raise ValueError(f"{p}: time does not increase at row {bad + 2} ({t_a[bad + 1]!r} s)")
+        raise ValueError(
+            f"{p}: time does not increase at row {bad + 2} ({float(t_a[bad + 1])!r} s)"
+        )
     return t_a, q_a, hashlib.sha256(raw).hexdigest()
 
 

@@ -191,7 +191,7 @@ def chain_rhs(
         dz[4 * i + 1] = w.b[i]
 
 
-# ------------------------------------------------------------------ for tests and the README
+# ------------------------------------------------------------------ for tests and docs/chain.md
 def matrices(p: ChainParams, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, ...]:
     """(M(q), C(q, q'), g(q)) as new arrays, from the closed forms of the module docstring."""
     links = p.links
