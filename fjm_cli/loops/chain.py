@@ -40,6 +40,7 @@ from fjm_cli.plants.uncertainty import _term, friction_torque
 class ChainModel(NamedTuple):
     plant: ch.ChainParams  # nominal
     ref_kind: np.ndarray  # (n,) each joint's reference kind (SINE or PIECEWISE)
+    all_sine: bool  # every joint's is SINE: the sine path alone (as fast as before the kinds)
     ref_terms: np.ndarray  # (m, w) every joint's sine terms or polynomial rows, zero-padded
     ref_start: np.ndarray  # (n + 1,) joint i's terms are ref_terms[ref_start[i]:ref_start[i+1]]
     ref_offset: np.ndarray  # (n,)
@@ -90,8 +91,11 @@ def stage_references(t: float, m: ChainModel, R: np.ndarray) -> None:
     """R[s, i] = joint i's reference derivatives 0..4 at t + RK4_C stage times (0, h/2, h)."""
     for i in range(R.shape[1]):
         a, b = m.ref_start[i], m.ref_start[i + 1]
-        kind = m.ref_kind[i]
-        r0, r1, r2 = reference_stages(t, kind, m.ref_terms[a:b], m.ref_offset[i], m.rot[a:b])
+        terms, rot = m.ref_terms[a:b], m.rot[a:b]
+        if m.all_sine:  # a constant kind: the compiler drops the other kinds' code
+            r0, r1, r2 = reference_stages(t, SINE, terms, m.ref_offset[i], rot)
+        else:
+            r0, r1, r2 = reference_stages(t, m.ref_kind[i], terms, m.ref_offset[i], rot)
         for d in range(5):
             R[0, i, d] = r0[d]
             R[1, i, d] = r1[d]
@@ -308,8 +312,8 @@ class ChainSystem:
                 rot[self.ref_start[i] : self.ref_start[i + 1]] = (0.5 * dt, 0.0)
         limited = bool(np.isfinite(self.max_rate).any())
         return ChainModel(
-            self.plant, self.ref_kind, self.ref_terms, self.ref_start, self.ref_offset, rot,
-            self.max_torque, self.max_rate, limited,
+            self.plant, self.ref_kind, bool(np.all(self.ref_kind == SINE)), self.ref_terms,
+            self.ref_start, self.ref_offset, rot, self.max_torque, self.max_rate, limited,
         )  # fmt: skip
 
     @property
