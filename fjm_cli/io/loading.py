@@ -84,17 +84,18 @@ def parse_yaml_file(path: str | Path, what: str = "experiment") -> Any:
         raise ExperimentError(f"{p}: YAML nested too deeply") from None
 
 
-def _trajectory_file(r: Any, named_in: Path) -> Any:
-    """A trajectory reference's CSV path made relative to the file that names it (as a plugin's)."""
+def _beside(section: Any, kind: str, key: str, named_in: Path) -> Any:
+    """``section`` with its relative path ``key`` made relative to the file that names it,
+    when the section is of ``kind``: a trajectory's CSV file, a plugin's module."""
     if not (
-        isinstance(r, dict) and r.get("kind") == "trajectory" and isinstance(r.get("file"), str)
-    ):
-        return r
-    csv_path = Path(r["file"]).expanduser()
-    if csv_path.is_absolute():
-        return r
-    csv_path = resolve_input(named_in).resolve().parent / csv_path
-    return {**r, "file": os.path.normpath(csv_path)}
+        isinstance(section, dict) and section.get("kind") == kind
+        and isinstance(section.get(key), str)
+    ):  # fmt: skip
+        return section
+    path = Path(section[key]).expanduser()
+    if path.is_absolute():
+        return section
+    return {**section, key: os.path.normpath(resolve_input(named_in).resolve().parent / path)}
 
 
 def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
@@ -107,15 +108,11 @@ def read_raw(path: str | Path, what: str = "experiment") -> dict[str, Any]:
         raise ExperimentError(f"{p}: the {what} must be a mapping, got {type(data).__name__}")
     r = data.get("reference")
     if isinstance(r, list):  # a chain's, one per joint
-        data = {**data, "reference": [_trajectory_file(x, p) for x in r]}
+        data = {**data, "reference": [_beside(x, "trajectory", "file", p) for x in r]}
     elif isinstance(r, dict):
-        data = {**data, "reference": _trajectory_file(r, p)}
-    c = data.get("controller")
-    if isinstance(c, dict) and c.get("kind") == "plugin" and isinstance(c.get("module"), str):
-        module = Path(c["module"]).expanduser()
-        if not module.is_absolute():  # a plugin's path is relative to the file that names it
-            module = resolve_input(p).resolve().parent / module
-            data = {**data, "controller": {**c, "module": os.path.normpath(module)}}
+        data = {**data, "reference": _beside(r, "trajectory", "file", p)}
+    if isinstance(data.get("controller"), dict):
+        data = {**data, "controller": _beside(data["controller"], "plugin", "module", p)}
     return data
 
 
