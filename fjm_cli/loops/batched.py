@@ -303,38 +303,53 @@ def batch_run(
 ) -> int:  # fmt: skip
     """Advance every point over steps k_start..k_stop-1; when k_stop is n_steps, also observe
     t_n (the final metrics sample of ``simulation.simulate``). Returns how many points are
-    still bounded."""
+    still bounded.
+
+    Every stage, the first included, goes through the one call of ``batch_rhs`` below, and
+    the final sample is a last pass that stops after its first stage: each inlined copy of
+    the right-hand side is another type inference and optimisation at compile time."""
     nz, B = Z.shape[0], Z.shape[1]
     K0, Ks, zn, zs = W.K0, W.Ks, W.zn, W.zs
     n_active = 0
     for b in range(B):
         n_active += W.active[b]
-    for k in range(k_start, k_stop):
+    last = k_stop + 1 if k_stop == n_steps else k_stop
+    for k in range(k_start, last):
         if n_active == 0:
             break
         t = k * dt
-        batch_references(t, P, W.R, True)
-        batch_rhs(t, t, Z, W.R[0], P, W, K0)
-        batch_accumulate(t, k == 0, P, W)
-        for b in range(B):  # the scalar loop's error_beyond after observing step k
-            if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
-                W.active[b] = 0
-                W.status[b] = ERROR_BOUND
-                W.steps[b] = k
-                n_active -= 1
+        final = k == n_steps
+        batch_references(t, P, W.R, not final)
+        for s in range(N_STAGES):
+            if s == 0:
+                arg, out, Rs, ts = Z, K0, W.R[0], t
+            else:
+                h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
+                prev = K0 if s == 1 else Ks
                 for i in range(nz):
-                    W.kept[i, b] = Z[i, b]
-        for i in range(nz):
-            for b in range(B):
-                zn[i, b] = Z[i, b]
-        for s in range(1, N_STAGES):
-            h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
-            prev = K0 if s == 1 else Ks
+                    for b in range(B):
+                        zn[i, b] += h_b * prev[i, b]
+                        zs[i, b] = Z[i, b] + h_a * prev[i, b]
+                arg, out, Rs, ts = zs, Ks, W.R[1] if s < 3 else W.R[2], t + RK4_C[s] * dt
+            batch_rhs(ts, t, arg, Rs, P, W, out)
+            if s > 0:
+                continue
+            batch_accumulate(t, k == 0, P, W)
+            for b in range(B):  # the scalar loop's error_beyond after observing step k
+                if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
+                    W.active[b] = 0
+                    W.status[b] = ERROR_BOUND
+                    W.steps[b] = k
+                    n_active -= 1
+                    for i in range(nz):
+                        W.kept[i, b] = Z[i, b]
+            if final:
+                break
             for i in range(nz):
                 for b in range(B):
-                    zn[i, b] += h_b * prev[i, b]
-                    zs[i, b] = Z[i, b] + h_a * prev[i, b]
-            batch_rhs(t + RK4_C[s] * dt, t, zs, W.R[1] if s < 3 else W.R[2], P, W, Ks)
+                    zn[i, b] = Z[i, b]
+        if final:
+            break
         h_b = RK4_B[N_STAGES - 1] * dt
         bad = W.bad
         for b in range(B):
@@ -360,16 +375,6 @@ def batch_run(
         else:  # the state it diverged with (the lane went on, unread)
             for i in range(nz):
                 Z[i, b] = W.kept[i, b]
-    if n_active > 0:  # the last sample, at t_n
-        t = n_steps * dt
-        batch_references(t, P, W.R, False)
-        batch_rhs(t, t, Z, W.R[0], P, W, K0)
-        batch_accumulate(t, False, P, W)
-        for b in range(B):
-            if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
-                W.active[b] = 0
-                W.status[b] = ERROR_BOUND
-                n_active -= 1
     return n_active
 
 

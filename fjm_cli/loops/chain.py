@@ -209,8 +209,8 @@ def chain_observe(
     metrics per joint, and record row ``row`` (none if negative). Returns whether the rate
     limiters' torques are held over the step."""
     hold = False
-    if m.rate_limited:
-        chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, False, w, dz)
+    if m.rate_limited:  # (False, as a bool: the literal False would compile a second copy)
+        chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, not m.rate_limited, w, dz)
         for i in range(w.act.shape[0]):
             w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * st.dt, m.max_torque[i])
             w.act[i] = w.tau_hold[i]
@@ -344,11 +344,11 @@ class ChainSystem:
         return dz
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
-        row = k // every - row0 if k % every == 0 else -1
-        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf)
-        self.scratch.R[0] = self.reference(t)
-        _observe_once(k, t, z, self.scratch.R[0], self.model(dt), self.ctrl, self.uncertain,
-                      self.scratch, st, self.scratch.K[0], row, rec, acc)  # fmt: skip
+        """Observe step k at t = k dt without advancing: ``run_steps`` itself, so nothing
+        compiles twice."""
+        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf, observe_only=True)
+        run_steps(z, k, k + 1, self.model(dt), self.ctrl, self.uncertain, self.scratch, st,
+                  rec, acc)  # fmt: skip
 
     def run(
         self,
@@ -369,8 +369,3 @@ class ChainSystem:
             z, k_start, k_stop, self.model(dt), self.ctrl, self.uncertain, self.scratch, st,
             rec, acc,
         )  # fmt: skip
-
-
-@jit
-def _observe_once(k, t, z, refs, m, c, u, w, st, dz, row, rec, acc) -> None:
-    chain_observe(k, t, z, refs, m, c, u, w, st, dz, row, rec, acc)

@@ -49,6 +49,9 @@ class Stepping(NamedTuple):
     ss_from: float  # start of the steady-state window [s]
     bound: float  # divergence bound of the state
     error_bound: float = float("inf")  # [rad] bound of the tracking error |e1|
+    # observe step k_start only, without advancing (the final sample of a run): the loop's
+    # own observe, so no second compilation of the parts under it
+    observe_only: bool = False
 
 
 def _part(*args: Any) -> Any:
@@ -66,7 +69,8 @@ def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc)
 
     Returns (status, k): k is the number of completed steps. On divergence (a non-finite
     component, or one beyond ``bound``) z holds the offending state, reached at t = k dt; a
-    tracking error beyond ``error_bound`` at t_k ends the run there (ERROR_BOUND, k).
+    tracking error beyond ``error_bound`` at t_k ends the run there (ERROR_BOUND, k). With
+    ``st.observe_only`` step k_start is observed (metrics, record row) and z is left as it is.
     """
     # The RK4 stages use the tableau of fjm_cli.core.integrator (whose stage_state/combine
     # are the generic loops). Classical RK4 has only A[s, s-1] non-zero (checked on import
@@ -92,6 +96,8 @@ def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc)
         hold = observe(k, t, z, refs, m, c, u, w, st, K0, row, rec, acc)
         if error_beyond(acc, st.error_bound):
             return ERROR_BOUND, k
+        if st.observe_only:
+            return OK, k
         prev = K0
         for i in range(nz):
             zn[i] = z[i]

@@ -166,9 +166,15 @@ def closed_loop_rhs(
         tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
     else:
         tau = tau_cmd
+    plant_rates(t, t_step, z, m, u, tau, d_link, d_motor, dz)
+    return tau, tau_cmd, d_link, d_motor
+
+
+@jit_inline
+def plant_rates(t, t_step, z, m: LoopModel, u: Uncertain, tau, d_link, d_motor, dz) -> None:
+    """dz[0:4]: the plant (1) with its parameters at t under the applied torque ``tau``."""
     p = plant_at(t, t_step, m.plant, u.param_terms) if u.param_terms.shape[0] > 0 else m.plant
     dz[0], dz[1], dz[2], dz[3] = plant_rhs(z[0], z[1], z[2], z[3], tau, p, d_link, d_motor)
-    return tau, tau_cmd, d_link, d_motor
 
 
 @jit
@@ -219,11 +225,15 @@ def observe(
     the torque held over the step (NaN: none)."""
     r = refs[0]
     tau_hold = np.nan
+    # one inlined copy of the closed loop here (each copy is a type inference of the controller
+    # at compile time): with a rate limit, the plant's rates are redone with the held torque;
+    # the controller's do not depend on the applied torque
+    out = closed_loop_rhs(t, t, k, z, r, m, c, u, np.nan, w.xm, dz)
     if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
-        out = closed_loop_rhs(t, t, k, z, r, m, c, u, np.nan, w.xm, dz)
         tau_hold = actuator(out[1], w.act[0], m.max_rate * st.dt, m.max_torque)
         w.act[0] = tau_hold
-    out = closed_loop_rhs(t, t, k, z, r, m, c, u, tau_hold, w.xm, dz)
+        plant_rates(t, t, z, m, u, tau_hold, out[2], out[3], dz)
+        out = (tau_hold, out[1], out[2], out[3])
     mt.accumulate(acc, t, z[0] - r[0], out[0], st.ss_from)
     if row >= 0:
         record_row(row, t, z, dz, out, r, m, c, u.param_terms, w.xm, rec)
@@ -299,24 +309,11 @@ class LoopSystem:
         return self.model._replace(ref_terms=self.ref.terms, rot=stage_data(self.ref, dt))
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:
-        row = k // every - row0 if k % every == 0 else -1
-        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf)
-        r = self.reference(t)
-        observe(
-            k,
-            t,
-            z,
-            (r, r, r),
-            self.model,
-            self.ctrl,
-            self.uncertain,
-            self.scratch,
-            st,
-            self.K[0],
-            row,
-            rec,
-            acc,
-        )
+        """Observe step k at t = k dt (metrics, and its record row if k is a multiple of
+        ``every``) without advancing: ``run_steps`` itself, so nothing compiles twice."""
+        st = Stepping(dt, every, row0, ss_from, np.inf, np.inf, observe_only=True)
+        run_steps(z, k, k + 1, self.stepping_model(dt), self.ctrl, self.uncertain, self.scratch,
+                  st, rec, acc)  # fmt: skip
 
     def run(
         self,
