@@ -86,7 +86,8 @@ def test_every_point_is_its_scalar_run_to_the_last_bit(
     rbf, shared_ref, drift, error_bound, torques
 ):
     exps = varied(12, 1, rbf, shared_ref, drift, error_bound, torques)
-    assert len({batch.batch_key(e) for e in exps}) == 1
+    keys = {batch.batch_key(e) for e in exps}
+    assert len(keys) == 1 and None not in keys  # what a sweep of them would batch
     got = batch.run_batch(exps)
     want = [simulate(e, record=False).metrics for e in exps]
     assert got == want  # every metric, status, t_end, diverged_at and reason, bit for bit
@@ -95,6 +96,32 @@ def test_every_point_is_its_scalar_run_to_the_last_bit(
     assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
     if error_bound:
         assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
+
+
+@pytest.mark.parametrize(
+    ("shared_ref", "drift", "torques"),
+    [(True, False, False), (False, False, False), (True, True, False), (True, False, True)],
+    ids=["pd", "pd-refs", "pd-varying-parameters", "pd-torques"],
+)
+def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torques):
+    """The PD (controllers.pd) in the batched loop: gains, plant, reference, drifts, torques
+    and a torque limit drawn per point; a point in four has a divergence bound its motor speed
+    crosses, so lanes stop at their own times."""
+    rng = np.random.default_rng(4)
+    exps = []
+    for i, e in enumerate(varied(12, 5, False, shared_ref, drift, False, torques)):
+        d = e.to_dict()
+        d["controller"] = {"kind": "pd", "kp": float(rng.uniform(0.5, 40.0)),
+                           "kd": float(rng.uniform(0.05, 4.0))}  # fmt: skip
+        d["plant"]["link_inertia"] = float(rng.uniform(1.0e-3, 2.0e-3))
+        if i % 4 == 3:
+            d["simulation"]["divergence_bound"] = float(rng.uniform(0.3, 0.6))
+        exps.append(validate(d))
+    keys = {batch.batch_key(e) for e in exps}
+    assert len(keys) == 1 and next(iter(keys))[0] == "pd"
+    got = batch.run_batch(exps)
+    assert got == [simulate(e, record=False).metrics for e in exps]
+    assert {m["status"] for m in got} == {"ok", "diverged"}
 
 
 def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch):

@@ -50,6 +50,8 @@ def experiments(draw) -> dict:
         )  # fmt: skip
     if draw(st.booleans()):
         c["adaptation"] = {"leakage": draw(st.floats(0.01, 0.5)), "eta": draw(st.floats(50, 200))}
+    if draw(st.integers(0, 3)) == 0:  # the PD, batched too
+        c = {"kind": "pd", "kd": draw(pos)}
     exp["controller"] = c
     unc: dict = {}
     pick = draw(st.sets(st.sampled_from(["drift", "step", "disturbance", "noise", "actuator",
@@ -88,8 +90,11 @@ def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1)
     folder = tmp_path_factory.mktemp("inclusion")
     src = folder / "e.yaml"
     src.write_text(yaml.safe_dump(exp))
-    grid = "controller.gains.k1=" + ",".join(repr(v) for v in k1)
+    pd = exp["controller"].get("kind") == "pd"
+    swept, scale = ("controller.kp", 10.0) if pd else ("controller.gains.k1", 1.0)
+    grid = f"{swept}=" + ",".join(repr(scale * v) for v in k1)
     event("batched loop" if batch_key(validate(exp)) is not None else "scalar loop only")
+    event(exp["controller"].get("kind", "neural"))
     for out, extra in (("batched", ["--batch", "4"]), ("scalar", ["--batch", "1"])):
         r = runner.invoke(
             app, ["sweep", str(src), "-p", grid, "--out", str(folder / out), "-j", "1", "-q",
@@ -107,12 +112,12 @@ def test_inclusion_decides_what_is_batched() -> None:
     steps = {"link": {"steps": [{"time": 1.0, "value": 0.1}]}}
     assert batch_key(validate({"uncertainty": {"disturbances": steps}})) is not None
     assert batch_key(validate({"uncertainty": {"actuator": {"max_torque": 0.5}}})) is not None
+    assert batch_key(validate({"controller": {"kind": "pd", "kp": 5.0}})) is not None
     for unread in (
         {"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}},
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
         {"uncertainty": {"disturbances": {"motor": {"random": {"std": 0.01}}}}},
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
-        {"controller": {"kind": "pd"}},
         {"controller": {"kind": "model-neural"}},
     ):
         assert batch_key(validate(unread)) is None, unread

@@ -80,7 +80,8 @@ KINDS: dict[str, Kind] = {
         ),
         Kind(
             "pd", config.PDController, _simulation("pd_part"), _simulation("pd_chain_part"),
-            lambda c: "pd", warm={"kp": 1.0, "kd": 0.1}, doc="flatness feed-forward + motor PD",
+            lambda c: "pd", batched=True, warm={"kp": 1.0, "kd": 0.1},
+            doc="flatness feed-forward + motor PD",
         ),
         Kind(
             "none", config.NoController, _simulation("none_part"),

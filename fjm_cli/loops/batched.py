@@ -75,6 +75,9 @@ class BatchParams(NamedTuple):
     dist_abc: np.ndarray  # (m, 3, B) its a, b, c per point [N m]
     saturated: bool  # every point has a torque limit (uncertainty.actuator.max_torque)
     max_torque: np.ndarray  # (B,) [N m]
+    law: int  # NEURAL (controllers.neural, the paper's) or PD (controllers.pd)
+    kp: np.ndarray  # (B,) PD: [N m/rad] (unread by NEURAL)
+    kd: np.ndarray  # (B,) PD: [N m s/rad]
 
 
 class BatchWork(NamedTuple):
@@ -96,9 +99,11 @@ class BatchWork(NamedTuple):
 
 
 # rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters;
-# D_L, D_M: the disturbance torques on the link and the motor)
-E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M = range(17)
-N_TMP = 17
+# D_L, D_M: the disturbance torques on the link and the motor;
+# SQ, CQ: sin and cos of the PD's reference q_ld)
+E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M, SQ, CQ = range(19)
+N_TMP = 19
+NEURAL, PD = 0, 1  # BatchParams.law
 
 
 @jit_inline
@@ -139,10 +144,51 @@ def batch_rhs(
     t: float, t_step: float, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
 ):  # fmt: skip
     """dZ = f(Z) at stage time t of the step that started at t_step, for every point
-    (``loops.single_link.closed_loop_rhs`` with ``controllers.neural_control`` and
-    ``plant.plant_rhs``; the plant's parameters vary as ``uncertainty.plant_at``, deterministic
-    torques act as ``uncertainty.torques_at``, the actuator saturates; no random signals);
-    W.tmp[TAU] and W.tmp[E1] hold each point's applied torque and e1."""
+    (``loops.single_link.closed_loop_rhs`` with ``controllers.neural_control`` or
+    ``controllers.pd.pd_control`` and ``plant.plant_rhs``; the plant's parameters vary as
+    ``uncertainty.plant_at``, deterministic torques act as ``uncertainty.torques_at``, the
+    actuator saturates; no random signals); W.tmp[TAU] and W.tmp[E1] hold each point's
+    applied torque and e1."""
+    B = Z.shape[1]
+    T = W.tmp
+    if P.law == PD:
+        batch_pd(Z, Rs, P, T)
+    else:
+        batch_neural(Z, Rs, P, W, dZ)
+    if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
+        for b in range(B):
+            T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
+    batch_plant(t, t_step, Z, P, T, dZ)
+
+
+@jit_inline
+def batch_pd(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> None:
+    """T[TAU], T[E1]: ``controllers.pd.pd_law`` per point, on its nominal plant (the PD's
+    model is the experiment's plant section, as ``simulation.pd_part`` builds it)."""
+    B = Z.shape[1]
+    B1 = 1 if P.shared_ref else B  # the same q_ld everywhere: one sin and cos for all
+    for b in range(B1):
+        T[SQ, b] = np.sin(Rs[0, b])
+        T[CQ, b] = np.cos(Rs[0, b])
+    for b in range(B1, B):
+        T[SQ, b] = T[SQ, 0]
+        T[CQ, b] = T[CQ, 0]
+    for b in range(B):
+        D, mgl, k = P.D[b], P.m[b] * P.g[b] * P.l[b], P.k[b]
+        q, q1, q2, q3, q4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
+        sq, cq = T[SQ, b], T[CQ, b]
+        th = q + (D * q2 + mgl * sq) / k
+        th1 = q1 + (D * q3 + mgl * cq * q1) / k
+        th2 = q2 + (D * q4 + mgl * (cq * q2 - sq * q1 * q1)) / k
+        tau_ff = P.J[b] * th2 - k * (q - th)
+        T[TAU, b] = tau_ff + P.kp[b] * (th - Z[2, b]) + P.kd[b] * (th1 - Z[3, b])
+        T[E1, b] = Z[0, b] - q
+
+
+@jit_inline
+def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ) -> None:
+    """T[TAU], T[E1] and the network's rates dZ[4:]: ``controllers.neural_control`` per
+    point."""
     B = Z.shape[1]
     nb = P.nb
     o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
@@ -209,15 +255,20 @@ def batch_rhs(
             dZ[oa, b] = P.floor_rate[b]
         T[LEAK, b] = P.leakage[b] * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)
         T[TAU, b], T[E1, b], T[E2, b], T[E3, b], T[E4, b] = tau, e1, e2, e3, e4
-    if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
-        for b in range(B):
-            T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
     for j in range(nb):  # controller.weight_rate, eq. (33)
         for b in range(B):
             leak = T[LEAK, b]
             dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] - leak * Z[o1 + j, b])
             dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E3, b] - leak * Z[o2 + j, b])
             dZ[o3 + j, b] = P.gamma3[b] * (phi[j, b] * T[E4, b] - leak * Z[o3 + j, b])
+
+
+@jit_inline
+def batch_plant(t: float, t_step: float, Z: np.ndarray, P: BatchParams, T: np.ndarray, dZ):
+    """dZ[0:4]: ``plant.plant_rhs`` per point under the applied torque T[TAU], with the
+    deterministic torques of ``uncertainty.torques_at`` and the parameters of
+    ``uncertainty.plant_at``."""
+    B = Z.shape[1]
     for b in range(B):  # the one scalar call per point
         T[SIN, b] = np.sin(Z[0, b])
     n_dist = P.dist_kind.shape[0]
@@ -380,7 +431,7 @@ def batch_run(
 
 # BatchParams fields shared by every point (the rest have the points as their last axis)
 SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
-                    "dist_ch", "dist_kind", "saturated"})  # fmt: skip
+                    "dist_ch", "dist_kind", "saturated", "law"})  # fmt: skip
 # BatchWork fields that carry a point's state from step to step (the rest are scratch)
 CARRIED = ("active", "status", "steps", "acc", "kept")
 

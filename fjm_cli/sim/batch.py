@@ -7,15 +7,17 @@ from typing import Any
 
 import numpy as np
 
+from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
 from fjm_cli.io.config import (
     Experiment,
     MultisineReference,
     NeuralController,
+    PDController,
     PlantConfig,
     SineReference,
 )
-from fjm_cli.loops.batched import BatchParams, batch_run, compact, new_work
+from fjm_cli.loops.batched import NEURAL, PD, BatchParams, batch_run, compact, new_work
 from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import has_held_signals, param_terms, torque_terms
 
@@ -32,7 +34,8 @@ BATCH_READS = (
     "name", "description", "reported", "plant.kind", "plant.link_inertia",
     "plant.motor_inertia", "plant.mass", "plant.com_distance", "plant.gravity",
     "plant.stiffness", "plant.initial_state", "reference", "controller.kind",
-    "controller.gains", "controller.approximator", "controller.adaptation.gamma",
+    "controller.gains", "controller.kp", "controller.kd", "controller.approximator",
+    "controller.adaptation.gamma",
     "controller.adaptation.leakage", "controller.adaptation.eta",
     "controller.adaptation.alpha_init", "controller.adaptation.alpha_min",
     "controller.adaptation.floor_rate", "simulation.dt",
@@ -62,8 +65,8 @@ def _defaults(exp: Experiment) -> dict[str, Any]:
         "plant": {"kind": d["plant"]["kind"]},
         "controller": {"kind": d["controller"]["kind"]},
     }
-    if isinstance(d["reference"], dict):
-        kinds["reference"] = {"kind": d["reference"]["kind"]}
+    # (not the reference's kind: the batched loop reads the whole section, and a multisine
+    # has no default terms, so naming its kind alone would not validate)
     a = d["controller"].get("approximator")
     if isinstance(a, dict):
         kinds["controller"]["approximator"] = {"kind": a["kind"]}
@@ -85,7 +88,7 @@ def batch_key(exp: Experiment) -> tuple | None:
     c = exp.controller
     if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
-    assert isinstance(c, NeuralController)  # the one kind the batched loop transcribes
+    assert isinstance(c, NeuralController | PDController)  # the kinds it transcribes
     default = _defaults(exp)
     for path, value in _leaves(exp.to_dict()).items():
         if not _read_by_batch(path) and (path not in default or default[path] != value):
@@ -99,8 +102,11 @@ def batch_key(exp: Experiment) -> tuple | None:
     if unc.actuator is not None and unc.actuator.max_rate is not None:
         return None  # the rate limiter holds a torque per step: scalar only
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
-    a = c.approximator
-    size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+    if isinstance(c, PDController):
+        size: tuple = ("pd", 0)
+    else:
+        a = c.approximator
+        size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
     s = exp.simulation
     varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
     torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
@@ -117,9 +123,16 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         return np.ascontiguousarray([f(e, lp) for e, lp in zip(exps, loops, strict=True)])
 
     c0 = loops[0].ctrl
+    pd = isinstance(c0, PDCtl)  # batch_key admits it and the neural kind
+
+    def ctrl(f) -> np.ndarray:  # a neural controller's parameter per point (zeros for the PD)
+        return np.zeros(len(exps)) if pd else col(lambda e, lp: f(lp.ctrl))
+
     terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
     rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
-    centers = np.stack([lp.ctrl.centers for lp in loops], axis=-1)  # (nb, 4, B) or (0, 4, B)
+    centers = (
+        np.zeros((0, 4, len(exps))) if pd else np.stack([lp.ctrl.centers for lp in loops], axis=-1)
+    )  # (nb, 4, B) or (0, 4, B)
     P = BatchParams(
         col(lambda e, lp: lp.model.plant.link_inertia),
         col(lambda e, lp: lp.model.plant.motor_inertia),
@@ -127,17 +140,17 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         col(lambda e, lp: lp.model.plant.com_distance),
         col(lambda e, lp: lp.model.plant.gravity),
         col(lambda e, lp: lp.model.plant.stiffness),
-        col(lambda e, lp: lp.ctrl.gains.k1),
-        col(lambda e, lp: lp.ctrl.gains.k2),
-        col(lambda e, lp: lp.ctrl.gains.k3),
-        col(lambda e, lp: lp.ctrl.gains.k4),
-        col(lambda e, lp: lp.ctrl.adapt.gamma1),
-        col(lambda e, lp: lp.ctrl.adapt.gamma2),
-        col(lambda e, lp: lp.ctrl.adapt.gamma3),
-        col(lambda e, lp: lp.ctrl.adapt.leakage),
-        col(lambda e, lp: lp.ctrl.adapt.eta),
-        col(lambda e, lp: lp.ctrl.adapt.alpha_min),
-        col(lambda e, lp: lp.ctrl.adapt.floor_rate),
+        ctrl(lambda c: c.gains.k1),
+        ctrl(lambda c: c.gains.k2),
+        ctrl(lambda c: c.gains.k3),
+        ctrl(lambda c: c.gains.k4),
+        ctrl(lambda c: c.adapt.gamma1),
+        ctrl(lambda c: c.adapt.gamma2),
+        ctrl(lambda c: c.adapt.gamma3),
+        ctrl(lambda c: c.adapt.leakage),
+        ctrl(lambda c: c.adapt.eta),
+        ctrl(lambda c: c.adapt.alpha_min),
+        ctrl(lambda c: c.adapt.floor_rate),
         np.ascontiguousarray(terms[:, 0]),
         np.ascontiguousarray(terms[:, 1]),
         np.ascontiguousarray(terms[:, 2]),
@@ -152,11 +165,11 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
             and lp.ref.offset == loops[0].ref.offset
             for lp in loops
         ),
-        int(c0.net_kind),
-        int(c0.order),
-        int(c0.nb),
+        0 if pd else int(c0.net_kind),
+        0 if pd else int(c0.order),
+        0 if pd else int(c0.nb),
         np.ascontiguousarray(centers),
-        col(lambda e, lp: lp.ctrl.width),
+        ctrl(lambda c: c.width),
         np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
         np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),
         np.ascontiguousarray(np.stack([lp.param_terms[:, 2:] for lp in loops], axis=-1)),
@@ -165,6 +178,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.ascontiguousarray(np.stack([lp.torque_terms[:, 2:] for lp in loops], axis=-1)),
         bool(np.isfinite(loops[0].model.max_torque)),
         col(lambda e, lp: float(lp.model.max_torque)),
+        PD if pd else NEURAL,
+        col(lambda e, lp: lp.ctrl.kp) if pd else np.zeros(len(exps)),
+        col(lambda e, lp: lp.ctrl.kd) if pd else np.zeros(len(exps)),
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0
