@@ -1,10 +1,11 @@
 """Benchmark: sweep throughput on all cores against the single-process compiled loop.
 
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
-k1..k4 drawn in 1.5..2.0, all bounded) with a process pool, twice in this run: one point per
-unit of work (--batch 1, the scalar loop) and in batches (the vectorised loop,
-fjm_cli.loops.batched). Reports points/s of both, their ratio, the parallel efficiency of the
-scalar sweep (throughput / (cores / time of one run)), and that both gave the same rows.
+k1..k4 drawn in 1.5..2.0, all bounded) and of the PD baseline (kp, kd drawn) with a process
+pool, twice each in this run: one point per unit of work (--batch 1, the scalar loop) and in
+batches (the vectorised loop, fjm_cli.loops.batched). Reports points/s of both, their ratio,
+the ratio of the batched sweep to the scalar two-core limit (cores / time of one run), the
+parallel efficiency of the scalar sweep, and that both gave the same rows.
 Writes results/bench/sweep.json.
 """
 
@@ -50,42 +51,62 @@ def simd_mix() -> dict[str, int]:
     return count
 
 
-def main() -> None:
+# (label, experiment, the random space of its sweep)
+CASES = (
+    ("paper CNN", CONFIG, ["controller.gains.*=1.5..2.0"]),
+    ("PD", ROOT / "configs" / "baselines" / "pd.yaml",
+     ["controller.kp=5.0..40.0", "controller.kd=0.5..4.0"]),
+)  # fmt: skip
+
+
+def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) -> dict:
+    """One case: the time of one scalar run in this process, then the sweep with --batch 1 and
+    batched, and their ratios to each other and to the scalar two-core limit."""
     from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.sweep import run_sweep
 
-    n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
-    jobs = os.cpu_count() or 1
-    simulate(CONFIG, record=False)
+    simulate(config, record=False)
     t0 = time.perf_counter()
     for _ in range(3):
-        simulate(CONFIG, record=False)
+        simulate(config, record=False)
     single = (time.perf_counter() - t0) / 3
     ideal = jobs / single
-    print(f"one run, one process: {single:.3f} s  -> ideal {ideal:.1f} points/s on {jobs} cores")
+    print(f"{label}: one run, one process: {single:.3f} s -> ideal {ideal:.1f} points/s on "
+          f"{jobs} cores")  # fmt: skip
     walls, rows = {}, {}
-    for label, batch in (("scalar (--batch 1)", 1), ("batched", None)):
-        out = ROOT / "results" / "bench" / f"sweep-{'scalar' if batch == 1 else 'batched'}"
+    for kind, batch in (("scalar", 1), ("batched", None)):
+        out = ROOT / "results" / "bench" / f"sweep-{label.replace(' ', '-').lower()}-{kind}"
         shutil.rmtree(out, ignore_errors=True)
         t0 = time.perf_counter()
-        _, prog = run_sweep(
-            CONFIG, ["controller.gains.*=1.5..2.0"], out, jobs=jobs, random=n, seed=1, batch=batch
-        )
-        walls[label] = time.perf_counter() - t0
-        rows[label] = sorted((out / "results.csv").read_text().splitlines())
-        rate = n / walls[label]
+        _, prog = run_sweep(config, space, out, jobs=jobs, random=n, seed=1, batch=batch)
+        walls[kind] = time.perf_counter() - t0
+        rows[kind] = sorted((out / "results.csv").read_text().splitlines())
+        rate = n / walls[kind]
         print(
-            f"sweep of {n} points, --jobs {jobs}, {label}: {walls[label]:.1f} s = "
-            f"{rate:.2f} points/s ({rate / ideal:.0%} of the scalar ideal); "
+            f"  sweep of {n} points, --jobs {jobs}, {kind}: {walls[kind]:.1f} s = "
+            f"{rate:.2f} points/s ({rate / ideal:.2f}x the scalar limit); "
             f"diverged {prog.diverged}, errors {prog.errors}"
         )
-    wall, fast = walls["scalar (--batch 1)"], walls["batched"]
-    rate = n / wall
-    same = rows["scalar (--batch 1)"] == rows["batched"]
+    same = rows["scalar"] == rows["batched"]
+    over_limit = n / walls["batched"] / ideal
     print(
-        f"batched / scalar throughput: {wall / fast:.2f}x (target >= 3x: {wall / fast >= 3}); "
-        f"the same rows to the last digit: {same}"
+        f"  batched / scalar sweep: {walls['scalar'] / walls['batched']:.2f}x; batched / "
+        f"scalar two-core limit: {over_limit:.2f}x; the same rows to the last digit: {same}"
     )
+    return {
+        "points": n, "jobs": jobs, "single_run_s": single, "wall_s": walls["scalar"],
+        "points_per_s": n / walls["scalar"], "batched_wall_s": walls["batched"],
+        "batched_points_per_s": n / walls["batched"],
+        "batched_over_scalar": walls["scalar"] / walls["batched"],
+        "batched_over_limit": over_limit, "efficiency": n / walls["scalar"] / ideal,
+        "same_rows": same,
+    }  # fmt: skip
+
+
+def main() -> None:
+    n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
+    jobs = os.cpu_count() or 1
+    cases = {label: sweep_case(label, config, space, n, jobs) for label, config, space in CASES}
     mix = simd_mix()
     print(
         f"batched loop machine code: {mix['packed']} packed and {mix['scalar']} scalar double "
@@ -96,23 +117,7 @@ def main() -> None:
 
     write_manifest(ROOT / "results" / "bench", "bench")
     (ROOT / "results" / "bench" / "sweep.json").write_text(
-        json.dumps(
-            {
-                "points": n,
-                "jobs": jobs,
-                "wall_s": wall,
-                "points_per_s": rate,
-                "batched_wall_s": fast,
-                "batched_points_per_s": n / fast,
-                "batched_over_scalar": wall / fast,
-                "same_rows": same,
-                "simd_mix": mix,
-                "single_run_s": single,
-                "efficiency": rate / ideal,
-            },
-            indent=2,
-        )
-        + "\n"
+        json.dumps({"cases": cases, "simd_mix": mix}, indent=2) + "\n"
     )
 
 

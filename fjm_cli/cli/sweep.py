@@ -58,8 +58,9 @@ def sweep(
         int | None,
         typer.Option(
             min=1,
-            help="Points per unit of work (default: chosen, up to 16). Points that share the "
-            "paper controller's structure run in one vectorised loop; 1 runs them one by one. "
+            help="Points per unit of work (default: chosen, up to 16). Single-link points of the "
+            "paper controller or the PD that share their structure run in one vectorised loop "
+            "(docs/speed.md says which); 1 runs them one by one. "
             "The results are the same to the last bit.",
         ),
     ] = None,
