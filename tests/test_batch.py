@@ -16,7 +16,7 @@ from fjm_cli.sim.simulation import simulate
 
 def varied(
     n: int, seed: int, rbf: bool = False, shared_ref: bool = True, drift: bool = False,
-    error_bound: bool = False, torques: bool = False,
+    error_bound: bool = False, torques: bool = False, held: bool = False,
 ) -> list:  # fmt: skip
     """n experiments of one structure with every parameter drawn; some diverge (a link offset
     at t = 0 makes the paper's controller diverge within a second: 0.05 rad the CNN, 1 rad
@@ -59,6 +59,17 @@ def varied(
                 },
                 "actuator": {"max_torque": float(rng.uniform(0.3, 2.0))},
             }  # fmt: skip
+        if held:  # sensor noise and a random motor torque, each point its own streams
+            unc = e.setdefault("uncertainty", {})
+            unc["noise"] = {
+                "std": [float(rng.uniform(0.0, 2e-4)), 0.0, float(rng.uniform(0.0, 2e-4)), 1e-3],
+                "seed": i + 7,
+            }
+            unc.setdefault("disturbances", {}).setdefault("motor", {})["random"] = {
+                "std": float(rng.uniform(0.0, 0.01)),
+                "bandwidth": 30.0,
+                "seed": 100 + i,
+            }
         if error_bound and i % 3 == 1:  # a tracking-error bound some points cross, at times
             e["simulation"]["error_bound"] = float(rng.uniform(0.02, 0.033))
         if not shared_ref:
@@ -74,18 +85,18 @@ def varied(
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref", "drift", "error_bound", "torques"),
-    [(False, True, False, False, False), (False, False, False, False, False),
-     (True, True, False, False, False), (False, True, True, False, False),
-     (False, True, False, True, False), (False, True, False, False, True),
-     (True, True, True, False, True)],
-    ids=["cnn", "refs", "rbf", "varying-parameters", "error-bound", "torques",
+    ("rbf", "shared_ref", "drift", "error_bound", "torques", "held"),
+    [(False, True, False, False, False, False), (False, False, False, False, False, False),
+     (True, True, False, False, False, False), (False, True, True, False, False, False),
+     (False, True, False, True, False, False), (False, True, False, False, True, False),
+     (False, True, False, False, False, True), (True, True, True, False, True, True)],
+    ids=["cnn", "refs", "rbf", "varying-parameters", "error-bound", "torques", "noise-random",
          "rbf-everything"],
 )  # fmt: skip
 def test_every_point_is_its_scalar_run_to_the_last_bit(
-    rbf, shared_ref, drift, error_bound, torques
+    rbf, shared_ref, drift, error_bound, torques, held
 ):
-    exps = varied(12, 1, rbf, shared_ref, drift, error_bound, torques)
+    exps = varied(12, 1, rbf, shared_ref, drift, error_bound, torques, held)
     keys = {batch.batch_key(e) for e in exps}
     assert len(keys) == 1 and None not in keys  # what a sweep of them would batch
     got = batch.run_batch(exps)
@@ -99,17 +110,23 @@ def test_every_point_is_its_scalar_run_to_the_last_bit(
 
 
 @pytest.mark.parametrize(
-    ("shared_ref", "drift", "torques"),
-    [(True, False, False), (False, False, False), (True, True, False), (True, False, True)],
-    ids=["pd", "pd-refs", "pd-varying-parameters", "pd-torques"],
+    ("shared_ref", "drift", "torques", "held"),
+    [
+        (True, False, False, False),
+        (False, False, False, False),
+        (True, True, False, False),
+        (True, False, True, False),
+        (True, False, True, True),
+    ],
+    ids=["pd", "pd-refs", "pd-varying-parameters", "pd-torques", "pd-torques-noise-random"],
 )
-def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torques):
+def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torques, held):
     """The PD (controllers.pd) in the batched loop: gains, plant, reference, drifts, torques
     and a torque limit drawn per point; a point in four has a divergence bound its motor speed
     crosses, so lanes stop at their own times."""
     rng = np.random.default_rng(4)
     exps = []
-    for i, e in enumerate(varied(12, 5, False, shared_ref, drift, False, torques)):
+    for i, e in enumerate(varied(12, 5, False, shared_ref, drift, False, torques, held)):
         d = e.to_dict()
         d["controller"] = {"kind": "pd", "kp": float(rng.uniform(0.5, 40.0)),
                            "kd": float(rng.uniform(0.05, 4.0))}  # fmt: skip
@@ -178,8 +195,9 @@ def test_run_many_batches_what_it_can_and_runs_the_rest_alone():
             "simulation": {"duration": 0.5, "steady_state_from": 0.1},
         }
     )  # fmt: skip
-    noisy = short(PAPER_CNN, 0.5, steady_state_from=0.1)
-    noisy["uncertainty"] = {"noise": {"std": [1e-4, 1e-3, 1e-4, 1e-3]}}
+    noisy = short(PAPER_CNN, 0.5, steady_state_from=0.1)  # friction: the scalar loop only
+    noisy["uncertainty"] = {"noise": {"std": [1e-4, 1e-3, 1e-4, 1e-3]},
+                            "friction": {"link": {"viscous": 0.001}}}  # fmt: skip
     exps = [*varied(3, 3), chain, validate(noisy)]
     assert batch.batch_key(chain) is None and batch.batch_key(exps[-1]) is None
     assert batch.run_many(exps) == [simulate(e, record=False).metrics for e in exps]

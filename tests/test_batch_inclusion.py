@@ -55,7 +55,7 @@ def experiments(draw) -> dict:
     exp["controller"] = c
     unc: dict = {}
     pick = draw(st.sets(st.sampled_from(["drift", "step", "disturbance", "noise", "actuator",
-                                         "random"]), max_size=2))  # fmt: skip
+                                         "random", "friction"]), max_size=2))  # fmt: skip
     if "drift" in pick:
         unc.setdefault("parameters", {})["stiffness"] = {
             "drift": {"amplitude": draw(st.floats(0.0, 0.3)), "frequency": 2.0}
@@ -70,6 +70,8 @@ def experiments(draw) -> dict:
         unc["actuator"] = {"max_torque": draw(st.floats(0.2, 1.0))}
     if "random" in pick:
         unc["disturbances"] = {"motor": {"random": {"std": 0.01, "seed": 1}}}
+    if "friction" in pick:  # the scalar loop only
+        unc["friction"] = {"link": {"viscous": 0.001}}
     if unc:
         exp["uncertainty"] = unc
     return exp
@@ -113,10 +115,11 @@ def test_inclusion_decides_what_is_batched() -> None:
     assert batch_key(validate({"uncertainty": {"disturbances": steps}})) is not None
     assert batch_key(validate({"uncertainty": {"actuator": {"max_torque": 0.5}}})) is not None
     assert batch_key(validate({"controller": {"kind": "pd", "kp": 5.0}})) is not None
+    assert batch_key(validate({"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}})) is not None
+    random = {"motor": {"random": {"std": 0.01}}}
+    assert batch_key(validate({"uncertainty": {"disturbances": random}})) is not None
     for unread in (
-        {"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}},
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
-        {"uncertainty": {"disturbances": {"motor": {"random": {"std": 0.01}}}}},
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
         {"controller": {"kind": "model-neural"}},
     ):

@@ -1,16 +1,18 @@
-"""Many sweep points in one loop: the paper's controller on the single link, vectorised across
-points.
+"""Many sweep points in one loop: the paper's controller or the PD on the single link,
+vectorised across points.
 
 A batch holds B experiments that share their structure (the single link, the ``neural``
-controller with the same network kind and basis size, the same dt and number of steps, the
-same number of reference terms, the same kinds of time-varying parameters and no other
-``uncertainty:``); every parameter may differ. The state
-is Z[i, b] (state i of point b), with the points as the innermost, contiguous axis, and every
-operation of ``loops.rk4._run_steps`` is written as a loop over b in the same order of
-floating-point operations as the scalar loop, so that each point's result equals its scalar
-run to the last bit (``tests/test_batch.py``) and the compiler can vectorise across points.
-Transcendentals (the plant's sine, the RBF's exponential) have their own loops: without a
-vector math library they are scalar calls, which would keep the rest of a loop scalar too.
+controller with the same network kind and basis size or the ``pd``, the same dt and number of
+steps, the same number of reference terms, the same kinds of time-varying parameters and
+disturbance torques, with or without a torque limit and per-step random signals, and no other
+``uncertainty:``); every parameter may differ, and each point draws its own random signals
+(``sim.batch.run_batch``). The state is Z[i, b] (state i of point b), with the points as the
+innermost, contiguous axis, and every operation of ``loops.rk4._run_steps`` is written as a
+loop over b in the same order of floating-point operations as the scalar loop, so that each
+point's result equals its scalar run to the last bit (``tests/test_batch.py``) and the compiler
+can vectorise across points. Transcendentals (the plant's sine, the RBF's exponential) have
+their own loops: without a vector math library they are scalar calls, which would keep the rest
+of a loop scalar too.
 
 Compiled with ``_jit.jit_batch`` (LLVM told that the arrays do not overlap, without which it
 does not vectorise these loops). A point that diverges is done: its status, step count and
@@ -76,6 +78,7 @@ class BatchParams(NamedTuple):
     saturated: bool  # every point has a torque limit (uncertainty.actuator.max_torque)
     max_torque: np.ndarray  # (B,) [N m]
     law: int  # NEURAL (controllers.neural, the paper's) or PD (controllers.pd)
+    held: bool  # every point draws per-step random signals (noise, random torques): W.H
     kp: np.ndarray  # (B,) PD: [N m/rad] (unread by NEURAL)
     kd: np.ndarray  # (B,) PD: [N m s/rad]
 
@@ -96,6 +99,8 @@ class BatchWork(NamedTuple):
     acc: np.ndarray  # (N_ACC, B) the metrics accumulators
     bad: np.ndarray  # (B,) scratch: components beyond the bound at this step
     kept: np.ndarray  # (nz, B) the state each diverged point diverged with
+    xm: np.ndarray  # (4, B) the measured state (with P.held: the state plus the noise)
+    H: np.ndarray  # (rows, 6, B) the held signals of steps k_start.. (``HeldStream`` columns)
 
 
 # rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters;
@@ -141,31 +146,41 @@ def batch_references(t: float, P: BatchParams, R: np.ndarray, stages: bool) -> N
 
 @jit_inline
 def batch_rhs(
-    t: float, t_step: float, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+    t: float, t_step: float, hrow: int, Z: np.ndarray, Rs: np.ndarray, P: BatchParams,
+    W: BatchWork, dZ,
 ):  # fmt: skip
     """dZ = f(Z) at stage time t of the step that started at t_step, for every point
     (``loops.single_link.closed_loop_rhs`` with ``controllers.neural_control`` or
     ``controllers.pd.pd_control`` and ``plant.plant_rhs``; the plant's parameters vary as
     ``uncertainty.plant_at``, deterministic torques act as ``uncertainty.torques_at``, the
-    actuator saturates; no random signals); W.tmp[TAU] and W.tmp[E1] hold each point's
-    applied torque and e1."""
+    actuator saturates; the held signals of the step are row ``hrow`` of W.H);
+    W.tmp[TAU] and W.tmp[E1] hold each point's applied torque and e1 (of the true state)."""
     B = Z.shape[1]
     T = W.tmp
+    X = Z
+    if P.held:  # loops.single_link.measure: xm = z + the noise held over the step
+        X = W.xm
+        for i in range(4):
+            for b in range(B):
+                X[i, b] = Z[i, b] + W.H[hrow, i, b]
     if P.law == PD:
-        batch_pd(Z, Rs, P, T)
+        batch_pd(X, Rs, P, T)
     else:
-        batch_neural(Z, Rs, P, W, dZ)
+        batch_neural(X, Z, Rs, P, W, dZ)
+    for b in range(B):  # the metrics' e1 (loops.single_link.observe: z[0] - r[0])
+        T[E1, b] = Z[0, b] - Rs[0, b]
     if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
         for b in range(B):
             T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
-    batch_plant(t, t_step, Z, P, T, dZ)
+    batch_plant(t, t_step, hrow, Z, P, W, dZ)
 
 
 @jit_inline
-def batch_pd(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> None:
-    """T[TAU], T[E1]: ``controllers.pd.pd_law`` per point, on its nominal plant (the PD's
-    model is the experiment's plant section, as ``simulation.pd_part`` builds it)."""
-    B = Z.shape[1]
+def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> None:
+    """T[TAU]: ``controllers.pd.pd_law`` per point from the measured state X, on its nominal
+    plant (the PD's model is the experiment's plant section, as ``simulation.pd_part``
+    builds it)."""
+    B = X.shape[1]
     B1 = 1 if P.shared_ref else B  # the same q_ld everywhere: one sin and cos for all
     for b in range(B1):
         T[SQ, b] = np.sin(Rs[0, b])
@@ -181,14 +196,15 @@ def batch_pd(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
         th1 = q1 + (D * q3 + mgl * cq * q1) / k
         th2 = q2 + (D * q4 + mgl * (cq * q2 - sq * q1 * q1)) / k
         tau_ff = P.J[b] * th2 - k * (q - th)
-        T[TAU, b] = tau_ff + P.kp[b] * (th - Z[2, b]) + P.kd[b] * (th1 - Z[3, b])
-        T[E1, b] = Z[0, b] - q
+        T[TAU, b] = tau_ff + P.kp[b] * (th - X[2, b]) + P.kd[b] * (th1 - X[3, b])
 
 
 @jit_inline
-def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ) -> None:
-    """T[TAU], T[E1] and the network's rates dZ[4:]: ``controllers.neural_control`` per
-    point."""
+def batch_neural(
+    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+) -> None:  # fmt: skip
+    """T[TAU] and the network's rates dZ[4:]: ``controllers.neural_control`` per point, from
+    the measured plant state X and the network's own states Z[4:]."""
     B = Z.shape[1]
     nb = P.nb
     o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
@@ -200,19 +216,19 @@ def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
         for j in range(N_INPUTS):
             base = 1 + j * order
             for b in range(B):
-                phi[base, b] = Z[j, b]
+                phi[base, b] = X[j, b]
             if order > 1:
                 for b in range(B):
-                    phi[base + 1, b] = 2.0 * Z[j, b] * phi[base, b] - 1.0
+                    phi[base + 1, b] = 2.0 * X[j, b] * phi[base, b] - 1.0
             for i in range(2, order):
                 for b in range(B):
-                    phi[base + i, b] = 2.0 * Z[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
+                    phi[base + i, b] = 2.0 * X[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
     else:  # approximators.rbf_basis
         for n in range(nb):
             for b in range(B):
                 r2 = 0.0
                 for j in range(N_INPUTS):
-                    d = Z[j, b] - P.centers[n, j, b]
+                    d = X[j, b] - P.centers[n, j, b]
                     r2 += d * d
                 phi[n, b] = np.exp(-r2 / (2.0 * P.width[b] * P.width[b]))
     for b in range(B):
@@ -225,7 +241,7 @@ def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
             T[D2H, b] += Z[o2 + j, b] * phi[j, b]
             T[E2H, b] += Z[o3 + j, b] * phi[j, b]
     for b in range(B):  # controller.backstepping, eq. (6)-(26), and alpha_rate (39)
-        x1, x2, x3, x4 = Z[0, b], Z[1, b], Z[2, b], Z[3, b]
+        x1, x2, x3, x4 = X[0, b], X[1, b], X[2, b], X[3, b]
         r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
         k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
         e1 = x1 - r0
@@ -254,7 +270,7 @@ def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
         else:
             dZ[oa, b] = P.floor_rate[b]
         T[LEAK, b] = P.leakage[b] * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)
-        T[TAU, b], T[E1, b], T[E2, b], T[E3, b], T[E4, b] = tau, e1, e2, e3, e4
+        T[TAU, b], T[E2, b], T[E3, b], T[E4, b] = tau, e2, e3, e4
     for j in range(nb):  # controller.weight_rate, eq. (33)
         for b in range(B):
             leak = T[LEAK, b]
@@ -264,11 +280,14 @@ def batch_neural(Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
 
 
 @jit_inline
-def batch_plant(t: float, t_step: float, Z: np.ndarray, P: BatchParams, T: np.ndarray, dZ):
+def batch_plant(
+    t: float, t_step: float, hrow: int, Z: np.ndarray, P: BatchParams, W: BatchWork, dZ
+) -> None:  # fmt: skip
     """dZ[0:4]: ``plant.plant_rhs`` per point under the applied torque T[TAU], with the
-    deterministic torques of ``uncertainty.torques_at`` and the parameters of
-    ``uncertainty.plant_at``."""
+    torques of ``loops.single_link.measure`` (held random torques, then the deterministic ones
+    of ``uncertainty.torques_at``) and the parameters of ``uncertainty.plant_at``."""
     B = Z.shape[1]
+    T = W.tmp
     for b in range(B):  # the one scalar call per point
         T[SIN, b] = np.sin(Z[0, b])
     n_dist = P.dist_kind.shape[0]
@@ -284,15 +303,28 @@ def batch_plant(t: float, t_step: float, Z: np.ndarray, P: BatchParams, T: np.nd
             for b in range(B):
                 a, w, c = P.dist_abc[i, 0, b], P.dist_abc[i, 1, b], P.dist_abc[i, 2, b]
                 T[row, b] += a * np.sin(w * t + c)
+    # the torques as measure sums them: d = held (or 0.0), then d += torques_at's sum
+    if not P.held:
+        for b in range(B):
+            T[D_L, b] = 0.0 + T[D_L, b]
+            T[D_M, b] = 0.0 + T[D_M, b]
+    elif n_dist > 0:
+        for b in range(B):
+            T[D_L, b] = W.H[hrow, 4, b] + T[D_L, b]
+            T[D_M, b] = W.H[hrow, 5, b] + T[D_M, b]
+    else:
+        for b in range(B):
+            T[D_L, b] = W.H[hrow, 4, b]
+            T[D_M, b] = W.H[hrow, 5, b]
     n_terms = P.term_kind.shape[0]
     if n_terms == 0:
         for b in range(B):  # plant.plant_rhs, eq. (1)
             spring = P.k[b] * (Z[0, b] - Z[2, b])
             gravity_torque = P.m[b] * P.g[b] * P.l[b] * T[SIN, b]
             dZ[0, b] = Z[1, b]
-            dZ[1, b] = ((0.0 + T[D_L, b]) - gravity_torque - spring) / P.D[b]
+            dZ[1, b] = (T[D_L, b] - gravity_torque - spring) / P.D[b]
             dZ[2, b] = Z[3, b]
-            dZ[3, b] = (T[TAU, b] + (0.0 + T[D_M, b]) + spring) / P.J[b]
+            dZ[3, b] = (T[TAU, b] + T[D_M, b] + spring) / P.J[b]
         return
     for r in range(R_D, R_K + 1):  # uncertainty.plant_at: p(t) = p0 (1 + sum of the terms)
         for b in range(B):
@@ -314,9 +346,9 @@ def batch_plant(t: float, t_step: float, Z: np.ndarray, P: BatchParams, T: np.nd
         spring = k * (Z[0, b] - Z[2, b])
         gravity_torque = m * P.g[b] * l * T[SIN, b]
         dZ[0, b] = Z[1, b]
-        dZ[1, b] = ((0.0 + T[D_L, b]) - gravity_torque - spring) / D
+        dZ[1, b] = (T[D_L, b] - gravity_torque - spring) / D
         dZ[2, b] = Z[3, b]
-        dZ[3, b] = (T[TAU, b] + (0.0 + T[D_M, b]) + spring) / J
+        dZ[3, b] = (T[TAU, b] + T[D_M, b] + spring) / J
 
 
 @jit_inline
@@ -353,8 +385,8 @@ def batch_run(
     W: BatchWork,
 ) -> int:  # fmt: skip
     """Advance every point over steps k_start..k_stop-1; when k_stop is n_steps, also observe
-    t_n (the final metrics sample of ``simulation.simulate``). Returns how many points are
-    still bounded.
+    t_n (the final metrics sample of ``simulation.simulate``). W.H[k - k_start] holds the
+    random signals of step k (with P.held). Returns how many points are still bounded.
 
     Every stage, the first included, goes through the one call of ``batch_rhs`` below, and
     the final sample is a last pass that stops after its first stage: each inlined copy of
@@ -382,7 +414,7 @@ def batch_run(
                         zn[i, b] += h_b * prev[i, b]
                         zs[i, b] = Z[i, b] + h_a * prev[i, b]
                 arg, out, Rs, ts = zs, Ks, W.R[1] if s < 3 else W.R[2], t + RK4_C[s] * dt
-            batch_rhs(ts, t, arg, Rs, P, W, out)
+            batch_rhs(ts, t, k - k_start, arg, Rs, P, W, out)
             if s > 0:
                 continue
             batch_accumulate(t, k == 0, P, W)
@@ -431,7 +463,7 @@ def batch_run(
 
 # BatchParams fields shared by every point (the rest have the points as their last axis)
 SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
-                    "dist_ch", "dist_kind", "saturated", "law"})  # fmt: skip
+                    "dist_ch", "dist_kind", "saturated", "law", "held"})  # fmt: skip
 # BatchWork fields that carry a point's state from step to step (the rest are scratch)
 CARRIED = ("active", "status", "steps", "acc", "kept")
 
@@ -449,18 +481,20 @@ def compact(Z: np.ndarray, P: BatchParams, W: BatchWork, keep: np.ndarray):
         return np.ascontiguousarray(a[..., keep])
 
     P2 = BatchParams(*(take(n, getattr(P, n)) for n in BatchParams._fields))
-    W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size)
+    W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size, W.H.shape[0])
     for name in CARRIED:
         getattr(W2, name)[...] = getattr(W, name)[..., keep]
     return np.ascontiguousarray(Z[:, keep]), P2, W2
 
 
-def new_work(nz: int, nb: int, B: int) -> BatchWork:
+def new_work(nz: int, nb: int, B: int, held_rows: int = 0) -> BatchWork:
+    """The work arrays of a batch of B points; ``held_rows``: the rows of W.H (the steps of
+    the longest chunk, plus one for the final sample; 0 without held signals)."""
     acc = np.zeros((mt.N_ACC, B))
     acc[mt.MAX_SS] = -1.0
     return BatchWork(
         np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)),
         np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((N_TMP, B)), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
-        np.zeros((nz, B)),
+        np.zeros((nz, B)), np.zeros((4, B)), np.zeros((held_rows, 6, B)),
     )  # fmt: skip

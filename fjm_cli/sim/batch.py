@@ -19,7 +19,7 @@ from fjm_cli.io.config import (
 )
 from fjm_cli.loops.batched import NEURAL, PD, BatchParams, batch_run, compact, new_work
 from fjm_cli.sim.simulation import REASONS, build, simulate
-from fjm_cli.sim.uncertainty import has_held_signals, param_terms, torque_terms
+from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
 
 MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
 # Steps between checks for diverged lanes: once half the lanes are done, the batch goes on
@@ -41,10 +41,10 @@ BATCH_READS = (
     "controller.adaptation.floor_rate", "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
-    "uncertainty.disturbances", "uncertainty.actuator",
+    "uncertainty.disturbances", "uncertainty.actuator", "uncertainty.noise",
 )  # fmt: skip
-# ``uncertainty.disturbances`` holds random torques too, which the batched loop does not draw,
-# and ``uncertainty.actuator`` a rate limit, which it does not apply: batch_key refuses both
+# ``uncertainty.actuator`` holds a rate limit too, which the batched loop does not apply:
+# batch_key refuses it
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -97,8 +97,6 @@ def batch_key(exp: Experiment) -> tuple | None:
     r = exp.reference
     if not isinstance(r, SineReference | MultisineReference):
         return None  # the batched loop evaluates sines only
-    if has_held_signals(exp):
-        return None  # per-step random signals: the scalar loop streams them
     if unc.actuator is not None and unc.actuator.max_rate is not None:
         return None  # the rate limiter holds a torque per step: scalar only
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
@@ -111,7 +109,7 @@ def batch_key(exp: Experiment) -> tuple | None:
     varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
     torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
     saturated = bool(unc.actuator and unc.actuator.max_torque)
-    return (*size, s.dt, s.n_steps, terms, varying, torques, saturated)
+    return (*size, s.dt, s.n_steps, terms, varying, torques, saturated, has_held_signals(exp))
 
 
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
@@ -179,6 +177,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         bool(np.isfinite(loops[0].model.max_torque)),
         col(lambda e, lp: float(lp.model.max_torque)),
         PD if pd else NEURAL,
+        has_held_signals(exps[0]),
         col(lambda e, lp: lp.ctrl.kp) if pd else np.zeros(len(exps)),
         col(lambda e, lp: lp.ctrl.kd) if pd else np.zeros(len(exps)),
     )
@@ -197,13 +196,18 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
     P, Z = _params(exps)
     B = len(exps)
-    W = new_work(Z.shape[0], P.nb, B)
     s = exps[0].simulation
+    # each point's own random signals, drawn chunk by chunk as its scalar run draws them
+    streams = [HeldStream(e) for e in exps] if P.held else []
+    W = new_work(Z.shape[0], P.nb, B, min(s.n_steps, COMPACT_EVERY) + 1 if P.held else 0)
     lanes = np.arange(B)  # the point of each lane
     out: list[dict[str, Any] | None] = [None] * B
     k = 0
     while k < s.n_steps:
         stop = min(s.n_steps, k + COMPACT_EVERY)
+        last = stop if stop < s.n_steps else stop + 1  # (+ the final sample's row)
+        for b, point in enumerate(lanes if P.held else ()):
+            W.H[: last - k, :, b] = streams[point].rows(k, last - 1)
         live = batch_run(Z, k, stop, s.n_steps, s.dt, P, W)
         k = stop
         if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
