@@ -141,13 +141,15 @@ def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torq
     assert {m["status"] for m in got} == {"ok", "diverged"}
 
 
-def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch):
+@pytest.mark.parametrize("held", [False, True], ids=["torques", "torques-noise-random"])
+def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, held):
     """Once half the lanes have diverged the batch goes on with the others only
     (``loops.batched.compact``, checked every COMPACT_EVERY steps, here 500): every point
-    still equals its scalar run, and the batch did shrink."""
+    still equals its scalar run (with held signals: each kept lane's stream goes on in
+    order), and the batch did shrink."""
     from fjm_cli.loops import batched
 
-    exps = varied(12, 3, torques=True)
+    exps = varied(12, 3, torques=True, held=held)
     for i in range(9):  # nine of twelve start off the reference and diverge, at their times
         d = exps[i].to_dict()
         d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
