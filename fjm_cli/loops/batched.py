@@ -154,7 +154,7 @@ def batch_rhs(
     ``controllers.pd.pd_control`` and ``plant.plant_rhs``; the plant's parameters vary as
     ``uncertainty.plant_at``, deterministic torques act as ``uncertainty.torques_at``, the
     actuator saturates; the held signals of the step are row ``hrow`` of W.H);
-    W.tmp[TAU] and W.tmp[E1] hold each point's applied torque and e1 (of the true state)."""
+    W.tmp[TAU] holds each point's applied torque."""
     B = Z.shape[1]
     T = W.tmp
     X = Z
@@ -167,8 +167,6 @@ def batch_rhs(
         batch_pd(X, Rs, P, T)
     else:
         batch_neural(X, Z, Rs, P, W, dZ)
-    for b in range(B):  # the metrics' e1 (loops.single_link.observe: z[0] - r[0])
-        T[E1, b] = Z[0, b] - Rs[0, b]
     if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
         for b in range(B):
             T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
@@ -417,6 +415,8 @@ def batch_run(
             batch_rhs(ts, t, k - k_start, arg, Rs, P, W, out)
             if s > 0:
                 continue
+            for b in range(B):  # the metrics' e1 (loops.single_link.observe: z[0] - r[0])
+                W.tmp[E1, b] = Z[0, b] - Rs[0, b]
             batch_accumulate(t, k == 0, P, W)
             for b in range(B):  # the scalar loop's error_beyond after observing step k
                 if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
