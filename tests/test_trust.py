@@ -144,21 +144,33 @@ def test_plot_never_replaces_a_users_file(tmp_path: Path, tiny: Path) -> None:
 
 
 def test_two_runs_into_one_folder_do_not_race(tmp_path: Path, tiny: Path) -> None:
-    """Item 4: two `fjm run --out race` at once: one writes, the other is refused."""
+    """Item 4: a second `fjm run --out race` while the first is writing is refused at once,
+    and the first still finishes. The first is paused (SIGSTOP) while it holds the folder's
+    lock, so the two overlap whatever the machine's speed; started side by side they may
+    not (the later one then finds the finished run, a cache hit, exit 0)."""
+    import signal
+
     out = tmp_path / "race"
+    lock = tmp_path / ".race.fjm-lock"
     env = {**os.environ, "CI": "true"}
-    cmd = [*FJM, "run", str(tiny), "--out", str(out), "-q", "--set", "simulation.duration=3",
+    cmd = [*FJM, "run", str(tiny), "--out", str(out), "-q", "--set", "simulation.duration=30",
            "--set", "simulation.steady_state_from=1"]  # fmt: skip
-    procs = [
-        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        for _ in range(2)
-    ]
-    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
-    codes = sorted(c for c, _ in results)
-    assert codes == [0, 2], results
-    refused = next(err for c, err in results if c == 2)
-    assert "another fjm command is writing" in refused or "not empty" in refused, refused
-    assert (out / "trace.h5").is_file()
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=env)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while not lock.exists() and first.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.001)
+        first.send_signal(signal.SIGSTOP)
+        assert lock.exists(), "the first run never held the folder's lock"
+        second = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+        assert second.returncode == 2, second.stderr
+        assert "another fjm command is writing" in second.stderr, second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1, second.stderr
+    finally:
+        first.send_signal(signal.SIGCONT)
+    assert first.wait(timeout=300) == 0, first.stderr.read() if first.stderr else ""
+    assert (out / "trace.h5").is_file() and not lock.exists()
 
 
 def _tune(folder: Path, tiny: Path, *extra: str):
