@@ -14,6 +14,10 @@ can vectorise across points. Transcendentals (the plant's sine, the RBF's expone
 their own loops: without a vector math library they are scalar calls, which would keep the rest
 of a loop scalar too.
 
+The lane index b is unsigned (``np.uint64``): numba then adds no negative-index wraparound to
+Z[i, b], which LLVM could not always remove and which made it gather lanes instead of loading
+them, or not vectorise at all. A loop over b holds no branch and no array load that only one
+side of a condition makes (both values are computed, then selected), or LLVM keeps it scalar.
 Compiled with ``_jit.jit_batch`` (LLVM told that the arrays do not overlap, without which it
 does not vectorise these loops). A point that diverges is done: its status, step count and
 state (the offending one) are kept; its lane goes on computing, unread, so that no loop needs a
@@ -107,7 +111,8 @@ class BatchWork(NamedTuple):
 # D_L, D_M: the disturbance torques on the link and the motor;
 # SQ, CQ: sin and cos of the PD's reference q_ld)
 E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M, SQ, CQ = range(19)
-N_TMP = 19
+LAW_E1, NUM = 19, 20  # the law's e1 and the numerator of its tau (26)
+N_TMP = 21
 NEURAL, PD = 0, 1  # BatchParams.law
 
 
@@ -115,7 +120,7 @@ NEURAL, PD = 0, 1  # BatchParams.law
 def batch_references(t: float, P: BatchParams, R: np.ndarray, stages: bool) -> None:
     """R[s, d, b]: ``reference.reference_stages`` per point (``stages``), else only R[0] as
     ``reference.reference_derivatives`` (the same first stage)."""
-    B = 1 if P.shared_ref else R.shape[2]
+    B = np.uint64(1 if P.shared_ref else R.shape[2])
     for s in range(3):
         for b in range(B):
             R[s, 0, b] = P.offset[b]
@@ -140,7 +145,7 @@ def batch_references(t: float, P: BatchParams, R: np.ndarray, stages: bool) -> N
     if P.shared_ref:  # the same numbers for every point
         for s in range(3 if stages else 1):
             for d in range(5):
-                for b in range(1, R.shape[2]):
+                for b in range(np.uint64(1), np.uint64(R.shape[2])):
                     R[s, d, b] = R[s, d, 0]
 
 
@@ -155,14 +160,17 @@ def batch_rhs(
     ``uncertainty.plant_at``, deterministic torques act as ``uncertainty.torques_at``, the
     actuator saturates; the held signals of the step are row ``hrow`` of W.H);
     W.tmp[TAU] holds each point's applied torque."""
-    B = Z.shape[1]
+    B = np.uint64(Z.shape[1])
     T = W.tmp
-    X = Z
+    X = W.xm  # always its own array: a pointer that may be Z or W.xm kept loops scalar
     if P.held:  # loops.single_link.measure: xm = z + the noise held over the step
-        X = W.xm
         for i in range(4):
             for b in range(B):
                 X[i, b] = Z[i, b] + W.H[hrow, i, b]
+    else:
+        for i in range(4):
+            for b in range(B):
+                X[i, b] = Z[i, b]
     if P.law == PD:
         batch_pd(X, Rs, P, T)
     else:
@@ -178,8 +186,8 @@ def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
     """T[TAU]: ``controllers.pd.pd_law`` per point from the measured state X, on its nominal
     plant (the PD's model is the experiment's plant section, as ``simulation.pd_part``
     builds it)."""
-    B = X.shape[1]
-    B1 = 1 if P.shared_ref else B  # the same q_ld everywhere: one sin and cos for all
+    B = np.uint64(X.shape[1])
+    B1 = np.uint64(1) if P.shared_ref else B  # the same q_ld everywhere: one sin and cos for all
     for b in range(B1):
         T[SQ, b] = np.sin(Rs[0, b])
         T[CQ, b] = np.cos(Rs[0, b])
@@ -203,7 +211,7 @@ def batch_neural(
 ) -> None:  # fmt: skip
     """T[TAU] and the network's rates dZ[4:]: ``controllers.neural_control`` per point, from
     the measured plant state X and the network's own states Z[4:]."""
-    B = Z.shape[1]
+    B = np.uint64(Z.shape[1])
     nb = P.nb
     o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
     phi, T = W.phi, W.tmp
@@ -260,15 +268,20 @@ def batch_neural(
             - k3 * (x4 - Delta1)
             - (x3 - x2d_dot)
         )
+        T[NUM, b] = -T[E2H, b] + eps1 - k4 * e4 - e3
+        T[LAW_E1, b], T[E2, b], T[E3, b], T[E4, b] = e1, e2, e3, e4
+    for b in range(B):  # eq. (26) and alpha_rate (39); a loop of its own, so that both vectorise
+        e1, e2, e3, e4 = T[LAW_E1, b], T[E2, b], T[E3, b], T[E4, b]
         alpha_hat = Z[oa, b]
-        tau = (-T[E2H, b] + eps1 - k4 * e4 - e3) / alpha_hat
+        tau = T[NUM, b] / alpha_hat
         s = e4 * tau
-        if s > 0.0 or alpha_hat > P.alpha_min[b]:
-            dZ[oa, b] = s / P.eta[b]
-        else:
-            dZ[oa, b] = P.floor_rate[b]
+        # backstepping.alpha_rate without its branch (LLVM keeps a loop with a branch per point
+        # scalar): both values first, then a select; the same numbers
+        grow = (s > 0.0) | (alpha_hat > P.alpha_min[b])
+        rate, floor = s / P.eta[b], P.floor_rate[b]
+        dZ[oa, b] = rate if grow else floor
         T[LEAK, b] = P.leakage[b] * np.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4)
-        T[TAU, b], T[E2, b], T[E3, b], T[E4, b] = tau, e2, e3, e4
+        T[TAU, b] = tau
     for j in range(nb):  # controller.weight_rate, eq. (33)
         for b in range(B):
             leak = T[LEAK, b]
@@ -284,7 +297,7 @@ def batch_plant(
     """dZ[0:4]: ``plant.plant_rhs`` per point under the applied torque T[TAU], with the
     torques of ``loops.single_link.measure`` (held random torques, then the deterministic ones
     of ``uncertainty.torques_at``) and the parameters of ``uncertainty.plant_at``."""
-    B = Z.shape[1]
+    B = np.uint64(Z.shape[1])
     T = W.tmp
     for b in range(B):  # the one scalar call per point
         T[SIN, b] = np.sin(Z[0, b])
@@ -296,7 +309,8 @@ def batch_plant(
         row = D_L if P.dist_ch[i] == 0 else D_M
         if P.dist_kind[i] == STEP:
             for b in range(B):
-                T[row, b] += P.dist_abc[i, 1, b] if t_step >= P.dist_abc[i, 0, b] else 0.0
+                size = P.dist_abc[i, 1, b]
+                T[row, b] += size if t_step >= P.dist_abc[i, 0, b] else 0.0
         else:
             for b in range(B):
                 a, w, c = P.dist_abc[i, 0, b], P.dist_abc[i, 1, b], P.dist_abc[i, 2, b]
@@ -354,7 +368,7 @@ def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> Non
     """``metrics.accumulate`` for every point, without branches on the point (the metrics of
     a point that diverged are dropped: its lane may go on accumulating garbage)."""
     acc, T = W.acc, W.tmp
-    B = acc.shape[1]
+    B = np.uint64(acc.shape[1])
     if not first:  # every point has the same sample count
         for b in range(B):
             e, tau = T[E1, b], T[TAU, b]
@@ -389,7 +403,7 @@ def batch_run(
     Every stage, the first included, goes through the one call of ``batch_rhs`` below, and
     the final sample is a last pass that stops after its first stage: each inlined copy of
     the right-hand side is another type inference and optimisation at compile time."""
-    nz, B = Z.shape[0], Z.shape[1]
+    nz, B = Z.shape[0], np.uint64(Z.shape[1])
     K0, Ks, zn, zs = W.K0, W.Ks, W.zn, W.zs
     n_active = 0
     for b in range(B):
