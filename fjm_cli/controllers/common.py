@@ -17,7 +17,11 @@ def norm_at(z: np.ndarray, offset: int, n: int) -> float:
 
 @jit
 def dot_at(z: np.ndarray, offset: int, phi: np.ndarray) -> float:
+    """sum_j z[offset + j] phi[j], in order. The indices are unsigned: numba then adds no
+    negative-index wraparound to each access, which LLVM cannot remove when the offset is
+    known only at run time (a chain joint's)."""
     s = 0.0
-    for j in range(phi.shape[0]):
-        s += z[offset + j] * phi[j]
+    off = np.uint64(offset)
+    for j in range(np.uint64(phi.shape[0])):
+        s += z[off + j] * phi[j]
     return s

@@ -52,8 +52,12 @@ NEURAL_SIGNALS: tuple[tuple[str, str], ...] = (
 def neural_joint(c: NeuralCtl, z, o: int, xm, r, dz) -> float:
     """Eq. (31) networks on the measured state xm (4,) of one joint, the law (6)-(26), the
     laws (33) and (39); the joint's states W1, W2, W3, alpha_hat start at z[o]."""
-    nb = c.nb
-    o1, o2, o3, oa = o, o + nb, o + 2 * nb, o + 3 * nb
+    # unsigned offsets: no negative-index wraparound per access (``common.dot_at``)
+    nb = np.uint64(c.nb)
+    o1 = np.uint64(o)
+    o2 = o1 + nb
+    o3 = o2 + nb
+    oa = o3 + nb
     phi = c.phi
     basis(xm, c.net_kind, c.order, c.centers, c.width, phi)  # phi_1 = phi_2 = phi_3 (31)
     E1_hat = dot_at(z, o1, phi)  # (31)
