@@ -16,8 +16,9 @@ of a loop scalar too.
 
 The lane index b is unsigned (``np.uint64``): numba then adds no negative-index wraparound to
 Z[i, b], which LLVM could not always remove and which made it gather lanes instead of loading
-them, or not vectorise at all. A loop over b holds no branch and no array load that only one
-side of a condition makes (both values are computed, then selected), or LLVM keeps it scalar.
+them, or not vectorise at all. The right-hand side's loops over b hold no branch on the point
+and no array load that only one side of a condition makes (both values are computed, then
+selected): LLVM keeps such a loop scalar. (The divergence checks after each step do branch.)
 Compiled with ``_jit.jit_batch`` (LLVM told that the arrays do not overlap, without which it
 does not vectorise these loops). A point that diverges is done: its status, step count and
 state (the offending one) are kept; its lane goes on computing, unread, so that no loop needs a
