@@ -141,6 +141,96 @@ def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torq
     assert {m["status"] for m in got} == {"ok", "diverged"}
 
 
+@pytest.mark.parametrize(
+    ("rbf", "shared_ref", "drift", "torques", "held"),
+    [
+        (False, True, False, False, False),
+        (False, False, True, False, False),
+        (True, True, False, True, False),
+        (False, True, False, True, True),
+    ],
+    ids=["model-cnn", "model-cnn-refs-varying-parameters", "model-rbf-torques",
+         "model-cnn-torques-noise-random"],
+)  # fmt: skip
+def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
+    rbf, shared_ref, drift, torques, held
+):
+    """model-neural (controllers.model_neural, the tracking law on the state's inputs) in the
+    batched loop: gains, sigma, Gamma, input scales, filter time, plant and reference drawn per
+    point, half the points adapt their inertia (with bounds that the projection reaches); a
+    point in four has a divergence bound that the filters' transient crosses, so lanes stop at
+    their own times."""
+    rng = np.random.default_rng(6)
+    exps = []
+    for i, e in enumerate(varied(12, 7, False, shared_ref, drift, False, torques, held)):
+        d = e.to_dict()
+        d["controller"] = {
+            "kind": "model-neural",
+            "gains": {f"k{j}": float(rng.uniform(0.8, 3.0)) for j in (1, 2, 3, 4)},
+            "input_scales": [float(rng.uniform(0.2, 1.0)) for _ in range(3)]
+            + [float(rng.uniform(1.0, 3.0))],
+            "adaptation": {"gamma": [float(rng.uniform(50.0, 500.0)) for _ in range(2)],
+                           "sigma": float(rng.uniform(0.05, 0.5))},
+            "filter_time": float(rng.uniform(0.005, 0.02)),
+        }  # fmt: skip
+        if rbf:
+            d["controller"]["approximator"] = {
+                "kind": "rbf", "nodes": 4, "width": float(rng.uniform(0.5, 1.5)),
+                "centers": float(rng.uniform(-0.5, 0.5)),
+            }  # fmt: skip
+        if i % 2:
+            d["controller"]["adaptive_inertia"] = {
+                "gain": float(rng.uniform(1.0, 50.0)), "lower": 0.2, "upper": 0.22,
+            }  # fmt: skip
+        d["plant"]["initial_state"] = [0.0, 0.0, 0.0, 0.0]
+        if i % 4 == 3:
+            d["simulation"]["divergence_bound"] = float(rng.uniform(20.0, 1000.0))
+        exps.append(validate(d))
+    keys = {batch.batch_key(e) for e in exps}
+    assert len(keys) == 1 and next(iter(keys))[0] == "model-neural"
+    got = batch.run_batch(exps)
+    assert got == [simulate(e, record=False).metrics for e in exps]
+    assert {m["status"] for m in got} == {"ok", "diverged"}
+    assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
+
+
+def test_model_neural_inertia_reaches_its_bounds_in_the_batch():
+    """The adaptive inertia's projection (inertia_rate) is exercised: J_hat at t_n of every
+    point, some held at a bound, equals its scalar run's."""
+    exps = []
+    for i, (lower, upper) in enumerate([(0.2, 0.21), (0.215, 0.3), (0.1, 0.9), (0.05, 0.216)]):
+        d = short(PAPER_CNN, 1.5, steady_state_from=0.5)
+        d["name"] = f"j{i}"
+        d["controller"] = {
+            "kind": "model-neural",
+            "adaptive_inertia": {
+                "gain": 200.0,
+                "initial": lower if i % 2 else upper,
+                "lower": lower,
+                "upper": upper,
+            },
+        }
+        exps.append(validate(d))  # fmt: skip
+    assert len({batch.batch_key(e) for e in exps}) == 1
+    from fjm_cli.loops.batched import batch_run, new_work
+
+    P, Z = batch._params(exps)
+    W = new_work(Z.shape[0], P.nb, len(exps))
+    n = exps[0].simulation.n_steps
+    batch_run(Z, 0, n, n, exps[0].simulation.dt, P, W)
+    J = Z[4 + 2 * P.nb + 3]  # J_hat of every point at t_n
+    pinned = 0
+    for b, e in enumerate(exps):
+        ai = e.controller.adaptive_inertia
+        r = simulate(e)
+        assert J[b] == r.signals["J_hat"][-1]  # the scalar run's J_hat at t_n, to the bit
+        # the projection stops the rate at a bound; an RK4 step may end just past it
+        assert ai.lower - 2e-4 <= J[b] <= ai.upper + 2e-4
+        pinned += min(abs(J[b] - ai.lower), abs(J[b] - ai.upper)) < 2e-4
+        assert len(np.unique(r.signals["J_hat"])) > 2  # it did adapt
+    assert pinned >= 2  # bounds were reached and held
+
+
 @pytest.mark.parametrize("held", [False, True], ids=["torques", "torques-noise-random"])
 def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, held):
     """Once half the lanes have diverged the batch goes on with the others only

@@ -23,6 +23,34 @@ small = st.floats(-0.2, 0.2)
 
 
 @st.composite
+def model_neural_fields(draw) -> dict:
+    """model-neural's own fields, batched ones and (at times) ones that run scalar."""
+    c: dict = {}
+    if draw(st.booleans()):
+        c["approximator"] = draw(
+            st.sampled_from([{"kind": "chebyshev", "order": 2}, {"kind": "rbf", "nodes": 3}])
+        )
+    if draw(st.booleans()):
+        c["adaptation"] = {"sigma": draw(st.floats(0.05, 0.5)), "gamma": [100.0, 300.0]}
+    if draw(st.booleans()):
+        c["input_scales"] = [draw(pos), 0.5, 0.5, 2.0]
+    if draw(st.booleans()):
+        c["filter_time"] = draw(st.floats(0.005, 0.02))
+    if draw(st.booleans()):
+        c["adaptive_inertia"] = {"gain": draw(st.floats(0.5, 5.0)), "lower": 0.1, "upper": 0.5}
+    unread = draw(st.sampled_from([None, "law", "observer", "inputs", "frozen"]))
+    if unread == "law":
+        c.setdefault("adaptation", {})["law"] = "prediction-error"
+    elif unread == "observer":
+        c["observer"] = {"bandwidth": 20.0}
+    elif unread == "inputs":
+        c["network_inputs"] = "reference"
+    elif unread == "frozen":
+        c.setdefault("adaptation", {})["frozen"] = True
+    return c
+
+
+@st.composite
 def experiments(draw) -> dict:
     """A short experiment with a random selection of fields set, batchable or not."""
     exp: dict = {"simulation": {"dt": 1e-3, "duration": 0.3, "steady_state_from": 0.1}}
@@ -50,8 +78,13 @@ def experiments(draw) -> dict:
         )  # fmt: skip
     if draw(st.booleans()):
         c["adaptation"] = {"leakage": draw(st.floats(0.01, 0.5)), "eta": draw(st.floats(50, 200))}
-    if draw(st.integers(0, 3)) == 0:  # the PD, batched too
+    kind = draw(st.sampled_from(["neural", "pd", "model-neural"]))
+    if kind == "pd":  # the PD, batched too
         c = {"kind": "pd", "kd": draw(pos)}
+    elif (
+        kind == "model-neural"
+    ):  # model-neural: batched with the tracking law on the state's inputs only
+        c = {"kind": "model-neural", "gains": c["gains"], **draw(model_neural_fields())}
     exp["controller"] = c
     unc: dict = {}
     pick = draw(st.sets(st.sampled_from(["drift", "step", "disturbance", "noise", "actuator",
@@ -82,7 +115,7 @@ def rows(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
 @given(exp=experiments(), k1=st.lists(pos, min_size=2, max_size=3, unique=True))
 def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1) -> None:
     try:
@@ -106,6 +139,13 @@ def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1)
     assert rows(folder / "batched") == rows(folder / "scalar")
 
 
+def test_the_two_neural_kinds_never_share_a_batch() -> None:
+    """neural and model-neural with the same network size have different keys."""
+    a = batch_key(validate({"controller": {"approximator": {"kind": "chebyshev", "order": 3}}}))
+    b = batch_key(validate({"controller": {"kind": "model-neural"}}))
+    assert a is not None and b is not None and a != b
+
+
 def test_inclusion_decides_what_is_batched() -> None:
     assert batch_key(validate({})) is not None
     assert batch_key(validate({"controller": {"adaptation": {"leakage": 0.2}}})) is not None
@@ -115,12 +155,19 @@ def test_inclusion_decides_what_is_batched() -> None:
     assert batch_key(validate({"uncertainty": {"disturbances": steps}})) is not None
     assert batch_key(validate({"uncertainty": {"actuator": {"max_torque": 0.5}}})) is not None
     assert batch_key(validate({"controller": {"kind": "pd", "kp": 5.0}})) is not None
+    assert batch_key(validate({"controller": {"kind": "model-neural"}})) is not None
+    inertia = {"kind": "model-neural", "adaptive_inertia": {"gain": 2.0}}
+    assert batch_key(validate({"controller": inertia})) is not None
     assert batch_key(validate({"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}})) is not None
     random = {"motor": {"random": {"std": 0.01}}}
     assert batch_key(validate({"uncertainty": {"disturbances": random}})) is not None
     for unread in (
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
-        {"controller": {"kind": "model-neural"}},
+        {"controller": {"kind": "model-neural", "adaptation": {"law": "prediction-error"}}},
+        {"controller": {"kind": "model-neural", "observer": {"bandwidth": 20.0}}},
+        {"controller": {"kind": "model-neural", "network_inputs": "reference"}},
+        {"controller": {"kind": "model-neural", "adaptation": {"frozen": True}}},
+        {"controller": {"kind": "exact"}},
     ):
         assert batch_key(validate(unread)) is None, unread

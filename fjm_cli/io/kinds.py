@@ -70,8 +70,8 @@ KINDS: dict[str, Kind] = {
         Kind(
             "model-neural", config.ModelNeuralController, _simulation("model_neural_part"),
             _simulation("model_neural_chain_part"), lambda c: f"model-{_net(c)}",
-            grid_second="controller.adaptation.sigma", grid=True, sized=True, warm={},
-            residuals=True,
+            grid_second="controller.adaptation.sigma", grid=True, sized=True, batched=True,
+            warm={}, residuals=True,
             doc="nominal-model backstepping with neural residuals",
         ),
         Kind(

@@ -86,6 +86,7 @@ class BatchParams(NamedTuple):
     held: bool  # every point draws per-step random signals (noise, random torques): W.H
     kp: np.ndarray  # (B,) PD: [N m/rad] (unread by NEURAL)
     kd: np.ndarray  # (B,) PD: [N m s/rad]
+    mn: np.ndarray  # (N_MN, B) MODEL_NEURAL's constants (rows MN_B0..MN_S0 + 3; zeros else)
 
 
 class BatchWork(NamedTuple):
@@ -106,6 +107,7 @@ class BatchWork(NamedTuple):
     kept: np.ndarray  # (nz, B) the state each diverged point diverged with
     xm: np.ndarray  # (4, B) the measured state (with P.held: the state plus the noise)
     H: np.ndarray  # (rows, 6, B) the held signals of steps k_start.. (``HeldStream`` columns)
+    U: np.ndarray  # (4, B) MODEL_NEURAL: the networks' inputs tanh(x_i / s_i)
 
 
 # rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters;
@@ -113,8 +115,13 @@ class BatchWork(NamedTuple):
 # SQ, CQ: sin and cos of the PD's reference q_ld)
 E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M, SQ, CQ = range(19)
 LAW_E1, NUM = 19, 20  # the law's e1 and the numerator of its tau (26)
-N_TMP = 21
-NEURAL, PD = 0, 1  # BatchParams.law
+V, NORM = 21, 22  # MODEL_NEURAL: the motor acceleration asked for, 1 / (1 + phi'phi)
+N_TMP = 23
+NEURAL, PD, MODEL_NEURAL = 0, 1, 2  # BatchParams.law
+# rows of BatchParams.mn: ``controllers.model_neural.ModelNeuralCtl``'s b0, c0, k0, J0, sigma,
+# tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, then its 4 input scales
+MN_B0, MN_C0, MN_K0, MN_J0, MN_SIGMA, MN_TF, MN_ADAPT, MN_JG, MN_JMIN, MN_JMAX, MN_S0 = range(11)
+N_MN = MN_S0 + 4
 
 
 @jit_inline
@@ -174,6 +181,8 @@ def batch_rhs(
                 X[i, b] = Z[i, b]
     if P.law == PD:
         batch_pd(X, Rs, P, T)
+    elif P.law == MODEL_NEURAL:
+        batch_model_neural(X, Z, Rs, P, W, dZ)
     else:
         batch_neural(X, Z, Rs, P, W, dZ)
     if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
@@ -207,15 +216,10 @@ def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
 
 
 @jit_inline
-def batch_neural(
-    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
-) -> None:  # fmt: skip
-    """T[TAU] and the network's rates dZ[4:]: ``controllers.neural_control`` per point, from
-    the measured plant state X and the network's own states Z[4:]."""
-    B = np.uint64(Z.shape[1])
+def batch_basis(X: np.ndarray, P: BatchParams, phi: np.ndarray) -> None:
+    """phi[:, b] = ``approximators.basis`` of the inputs X[0:4, b], every point."""
+    B = np.uint64(X.shape[1])
     nb = P.nb
-    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
-    phi, T = W.phi, W.tmp
     if P.net_kind == CHEBYSHEV:  # approximators.chebyshev_basis
         order = P.order
         for b in range(B):
@@ -238,6 +242,19 @@ def batch_neural(
                     d = X[j, b] - P.centers[n, j, b]
                     r2 += d * d
                 phi[n, b] = np.exp(-r2 / (2.0 * P.width[b] * P.width[b]))
+
+
+@jit_inline
+def batch_neural(
+    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+) -> None:  # fmt: skip
+    """T[TAU] and the network's rates dZ[4:]: ``controllers.neural_control`` per point, from
+    the measured plant state X and the network's own states Z[4:]."""
+    B = np.uint64(Z.shape[1])
+    nb = P.nb
+    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
+    phi, T = W.phi, W.tmp
+    batch_basis(X, P, phi)
     for b in range(B):
         T[E1H, b] = 0.0
         T[D2H, b] = 0.0
@@ -289,6 +306,88 @@ def batch_neural(
             dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] - leak * Z[o1 + j, b])
             dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E3, b] - leak * Z[o2 + j, b])
             dZ[o3 + j, b] = P.gamma3[b] * (phi[j, b] * T[E4, b] - leak * Z[o3 + j, b])
+
+
+@jit_inline
+def batch_model_neural(
+    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+) -> None:  # fmt: skip
+    """T[TAU] and the controller's rates dZ[4:]: ``controllers.model_neural.model_neural_control``
+    per point with the tracking law on the state's inputs and no observer (``sim.batch``
+    batches nothing else): the networks on tanh(x_i / s_i), the filtered residuals, the
+    nominal-model steps, ``model_neural_rates`` and ``inertia_rate`` (as selects)."""
+    B = np.uint64(Z.shape[1])
+    nb = P.nb
+    o1, o2, of = 4, 4 + nb, 4 + 2 * nb  # W1, W2, then f1, df1, f2, J_hat
+    phi, T, U, M = W.phi, W.tmp, W.U, P.mn
+    for i in range(N_INPUTS):  # the scalar calls of tanh, each a loop of its own
+        for b in range(B):
+            U[i, b] = np.tanh(X[i, b] / M[MN_S0 + i, b])
+    batch_basis(U, P, phi)
+    for b in range(B):
+        T[E1H, b] = 0.0
+        T[D2H, b] = 0.0
+        T[E2H, b] = 0.0
+    for j in range(nb):  # common.dot_at for n1 and n2, and phi'phi
+        for b in range(B):
+            T[E1H, b] += Z[o1 + j, b] * phi[j, b]
+            T[D2H, b] += Z[o2 + j, b] * phi[j, b]
+            T[E2H, b] += phi[j, b] * phi[j, b]
+    for b in range(B):
+        T[SQ, b] = np.sin(X[0, b])
+        T[CQ, b] = np.cos(X[0, b])
+    for b in range(B):  # model_neural_law and model_neural_steps
+        b0, c0, tf = M[MN_B0, b], M[MN_C0, b], M[MN_TF, b]
+        k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
+        r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
+        n1, n2 = T[E1H, b], T[D2H, b]
+        f1, df1, f2, J_hat = Z[of, b], Z[of + 1, b], Z[of + 2, b], Z[of + 3, b]
+        x1, x2, x3, x4 = X[0, b], X[1, b], X[2, b], X[3, b]
+        s1, c1 = T[SQ, b], T[CQ, b]
+        ddf1 = (n1 - f1 - 2.0 * tf * df1) / (tf * tf)
+        df2 = (n2 - f2) / tf
+        g0 = c0 * s1
+        a_hat = b0 * (x3 - x1) - g0 + f1
+        g1 = c0 * c1 * x2
+        g2 = c0 * (c1 * a_hat - s1 * x2 * x2)
+        e1 = x1 - r0
+        x2d = r1 - k1 * e1
+        e2 = x2 - x2d
+        x2d_dot = r2 - k1 * (x2 - r1)
+        X3d = b0 * r0 + g0 - f1 + x2d_dot - k2 * e2 - e1
+        e3 = b0 * x3 - X3d
+        dx2d_dot = r3 - k1 * (a_hat - r2)
+        de1 = x2 - r1
+        de2 = a_hat - x2d_dot
+        dX3d = b0 * r1 + g1 - df1 + dx2d_dot - k2 * de2 - de1
+        X4d = dX3d - k3 * e3 - e2
+        e4 = b0 * x4 - X4d
+        da_hat = b0 * (x4 - x2) - g1 + df1
+        ddx2d_dot = r4 - k1 * (da_hat - r3)
+        dde2 = da_hat - dx2d_dot
+        dde1 = a_hat - r2
+        d_dX3d = b0 * r2 + g2 - ddf1 + ddx2d_dot - k2 * dde2 - dde1
+        de3 = b0 * x4 - dX3d
+        dX4d = d_dX3d - k3 * de3 - de2
+        v = (dX4d - k4 * e4 - e3 - f2) / b0
+        J_used = J_hat if M[MN_ADAPT, b] != 0.0 else M[MN_J0, b]
+        T[TAU, b] = J_used * v - M[MN_K0, b] * (x1 - x3)
+        T[E2, b], T[E4, b], T[V, b] = e2, e4, v
+        T[NORM, b] = 1.0 / (1.0 + T[E2H, b])
+        dZ[of, b] = Z[of + 1, b]
+        dZ[of + 1, b] = ddf1
+        dZ[of + 2, b] = df2
+    for b in range(B):  # inertia_rate, its projection a select
+        J_hat, rate = Z[of + 3, b], -M[MN_JG, b] * T[E4, b] * T[V, b]
+        pinned = ((J_hat <= M[MN_JMIN, b]) & (rate < 0.0)) | (
+            (J_hat >= M[MN_JMAX, b]) & (rate > 0.0)
+        )
+        dZ[of + 3, b] = 0.0 if pinned | (M[MN_ADAPT, b] == 0.0) else rate
+    for j in range(nb):  # model_neural_rates: dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
+        for b in range(B):
+            norm, sigma = T[NORM, b], M[MN_SIGMA, b]
+            dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] * norm - sigma * Z[o1 + j, b])
+            dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E4, b] * norm - sigma * Z[o2 + j, b])
 
 
 @jit_inline
@@ -511,5 +610,5 @@ def new_work(nz: int, nb: int, B: int, held_rows: int = 0) -> BatchWork:
         np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)), np.zeros((nz, B)),
         np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((N_TMP, B)), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
-        np.zeros((nz, B)), np.zeros((4, B)), np.zeros((held_rows, 6, B)),
+        np.zeros((nz, B)), np.zeros((4, B)), np.zeros((held_rows, 6, B)), np.zeros((4, B)),
     )  # fmt: skip

@@ -7,17 +7,28 @@ from typing import Any
 
 import numpy as np
 
+from fjm_cli.controllers.model_neural import ModelNeuralCtl
 from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
 from fjm_cli.io.config import (
     Experiment,
+    ModelNeuralController,
     MultisineReference,
     NeuralController,
     PDController,
     PlantConfig,
     SineReference,
 )
-from fjm_cli.loops.batched import NEURAL, PD, BatchParams, batch_run, compact, new_work
+from fjm_cli.loops import batched as bl
+from fjm_cli.loops.batched import (
+    MODEL_NEURAL,
+    NEURAL,
+    PD,
+    BatchParams,
+    batch_run,
+    compact,
+    new_work,
+)
 from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
 
@@ -38,13 +49,16 @@ BATCH_READS = (
     "controller.adaptation.gamma",
     "controller.adaptation.leakage", "controller.adaptation.eta",
     "controller.adaptation.alpha_init", "controller.adaptation.alpha_min",
-    "controller.adaptation.floor_rate", "simulation.dt",
+    "controller.adaptation.floor_rate", "controller.adaptation.sigma",
+    "controller.input_scales", "controller.filter_time", "controller.adaptive_inertia",
+    "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
     "uncertainty.disturbances", "uncertainty.actuator", "uncertainty.noise",
 )  # fmt: skip
 # ``uncertainty.actuator`` holds a rate limit too, which the batched loop does not apply:
-# batch_key refuses it
+# batch_key refuses it. model-neural's other fields (its prediction-error law, reference
+# inputs, observer, frozen weights) are not read: a point that sets one runs scalar.
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -88,7 +102,7 @@ def batch_key(exp: Experiment) -> tuple | None:
     c = exp.controller
     if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
-    assert isinstance(c, NeuralController | PDController)  # the kinds it transcribes
+    assert isinstance(c, NeuralController | PDController | ModelNeuralController)
     default = _defaults(exp)
     for path, value in _leaves(exp.to_dict()).items():
         if not _read_by_batch(path) and (path not in default or default[path] != value):
@@ -105,6 +119,8 @@ def batch_key(exp: Experiment) -> tuple | None:
     else:
         a = c.approximator
         size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+        if isinstance(c, ModelNeuralController):
+            size = ("model-neural", *size)
     s = exp.simulation
     varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
     torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
@@ -121,10 +137,21 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         return np.ascontiguousarray([f(e, lp) for e, lp in zip(exps, loops, strict=True)])
 
     c0 = loops[0].ctrl
-    pd = isinstance(c0, PDCtl)  # batch_key admits it and the neural kind
+    pd = isinstance(c0, PDCtl)  # batch_key admits it, the neural and the model-neural kinds
+    mn = isinstance(c0, ModelNeuralCtl)
+    law = PD if pd else MODEL_NEURAL if mn else NEURAL
 
-    def ctrl(f) -> np.ndarray:  # a neural controller's parameter per point (zeros for the PD)
-        return np.zeros(len(exps)) if pd else col(lambda e, lp: f(lp.ctrl))
+    def ctrl(f, laws=(NEURAL, MODEL_NEURAL)) -> np.ndarray:
+        """A controller parameter per point, for the laws that have it (zeros for the rest)."""
+        return col(lambda e, lp: f(lp.ctrl)) if law in laws else np.zeros(len(exps))
+
+    def adapt(name: str) -> np.ndarray:  # the paper controller's adaptation (eq. 33, 39)
+        return ctrl(lambda c: getattr(c.adapt, name), (NEURAL,))
+
+    def gamma(i: int) -> np.ndarray:
+        if mn:
+            return ctrl(lambda c: c.gamma1 if i == 1 else c.gamma2)
+        return adapt(f"gamma{i}")
 
     terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
     rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
@@ -142,13 +169,13 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         ctrl(lambda c: c.gains.k2),
         ctrl(lambda c: c.gains.k3),
         ctrl(lambda c: c.gains.k4),
-        ctrl(lambda c: c.adapt.gamma1),
-        ctrl(lambda c: c.adapt.gamma2),
-        ctrl(lambda c: c.adapt.gamma3),
-        ctrl(lambda c: c.adapt.leakage),
-        ctrl(lambda c: c.adapt.eta),
-        ctrl(lambda c: c.adapt.alpha_min),
-        ctrl(lambda c: c.adapt.floor_rate),
+        gamma(1),
+        gamma(2),
+        adapt("gamma3"),
+        adapt("leakage"),
+        adapt("eta"),
+        adapt("alpha_min"),
+        adapt("floor_rate"),
         np.ascontiguousarray(terms[:, 0]),
         np.ascontiguousarray(terms[:, 1]),
         np.ascontiguousarray(terms[:, 2]),
@@ -176,13 +203,26 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.ascontiguousarray(np.stack([lp.torque_terms[:, 2:] for lp in loops], axis=-1)),
         bool(np.isfinite(loops[0].model.max_torque)),
         col(lambda e, lp: float(lp.model.max_torque)),
-        PD if pd else NEURAL,
+        law,
         has_held_signals(exps[0]),
-        col(lambda e, lp: lp.ctrl.kp) if pd else np.zeros(len(exps)),
-        col(lambda e, lp: lp.ctrl.kd) if pd else np.zeros(len(exps)),
+        ctrl(lambda c: c.kp, (PD,)),
+        ctrl(lambda c: c.kd, (PD,)),
+        _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, len(exps))),
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0
+
+
+def _model_neural_rows(ctrls: list[ModelNeuralCtl]) -> np.ndarray:
+    """BatchParams.mn: each point's ``ModelNeuralCtl`` constants, rows MN_B0..MN_S0 + 3."""
+    rows = [
+        [c.b0, c.c0, c.k0, c.J0, c.sigma, c.tf, 1.0 if c.adapt_J else 0.0, c.J_gain, c.J_min,
+         c.J_max, *c.scales]
+        for c in ctrls
+    ]  # fmt: skip
+    out = np.ascontiguousarray(np.array(rows, dtype=np.float64).T)
+    assert out.shape[0] == bl.N_MN
+    return out
 
 
 def ap_rot(terms: np.ndarray, dt: float) -> np.ndarray:
