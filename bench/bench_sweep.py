@@ -1,12 +1,13 @@
 """Benchmark: sweep throughput on all cores against the single-process compiled loop.
 
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
-k1..k4 drawn in 1.5..2.0, all bounded) and of the PD baseline (kp, kd drawn) with a process
-pool, twice each in this run: one point per unit of work (--batch 1, the scalar loop) and in
-batches (the vectorised loop, fjm_cli.loops.batched). Reports points/s of both, their ratio,
-the ratio of the batched sweep to the scalar two-core limit (cores / time of one run), the
-parallel efficiency of the scalar sweep, and that both gave the same rows.
-Writes results/bench/sweep.json.
+k1..k4 drawn in 1.5..2.0, all bounded), of the PD baseline (kp, kd drawn) and of the robust
+study's model-neural CNN (gains and sigma drawn) with a process pool (``BENCH_SWEEP_CASES``
+picks some of them by label), twice each in this run: one point per unit of work (--batch 1,
+the scalar loop) and in batches (the vectorised loop, fjm_cli.loops.batched). Reports
+points/s of both, their ratio, the ratio of the batched sweep to the scalar two-core limit
+(cores / time of one run), the parallel efficiency of the scalar sweep, and that both gave
+the same rows. Writes results/bench/sweep.json.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ CASES = (
     ("paper CNN", CONFIG, ["controller.gains.*=1.5..2.0"]),
     ("PD", ROOT / "configs" / "baselines" / "pd.yaml",
      ["controller.kp=5.0..40.0", "controller.kd=0.5..4.0"]),
+    ("model-neural", ROOT / "configs" / "robust" / "cnn.yaml",
+     ["controller.gains.*=1.5..2.0", "controller.adaptation.sigma=0.1..0.4"]),
 )  # fmt: skip
 
 
@@ -106,7 +109,9 @@ def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) ->
 def main() -> None:
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
     jobs = os.cpu_count() or 1
-    cases = {label: sweep_case(label, config, space, n, jobs) for label, config, space in CASES}
+    only = os.environ.get("BENCH_SWEEP_CASES")  # e.g. "PD,model-neural"; default: every case
+    picked = [c for c in CASES if only is None or c[0] in only.split(",")]
+    cases = {label: sweep_case(label, config, space, n, jobs) for label, config, space in picked}
     mix = simd_mix()
     print(
         f"batched loop machine code: {mix['packed']} packed and {mix['scalar']} scalar double "

@@ -399,8 +399,12 @@ def batch_plant(
     of ``uncertainty.torques_at``) and the parameters of ``uncertainty.plant_at``."""
     B = np.uint64(Z.shape[1])
     T = W.tmp
-    for b in range(B):  # the one scalar call per point
-        T[SIN, b] = np.sin(Z[0, b])
+    if P.law == MODEL_NEURAL and not P.held:  # the law's sin x1 of the same x1: the same bits
+        for b in range(B):
+            T[SIN, b] = T[SQ, b]
+    else:
+        for b in range(B):  # the one scalar call per point
+            T[SIN, b] = np.sin(Z[0, b])
     n_dist = P.dist_kind.shape[0]
     for b in range(B):  # loops.single_link.measure: d = 0.0 + uncertainty.torques_at
         T[D_L, b] = 0.0
