@@ -131,6 +131,48 @@ def test_the_covariance_stays_symmetric_positive_definite_and_below_p0():
     assert lowest < 0.5 * p0  # the data did shrink it: the check is not vacuous
 
 
+def test_the_least_squares_rates_are_the_formula():
+    """``prediction_error_rates`` at a random state with random symmetric positive definite
+    P1, P2 against the formulas written with numpy: dW_i = -P_i phif eps_i / m^2,
+    dP_i = beta (P_i - P_i^2 / p0) - P_i phif phif' P_i / m^2 (the compiled law computes P's
+    upper triangle and mirrors it)."""
+    from fjm_cli.controllers import model_neural as mn
+    from fjm_cli.sim.simulation import build
+
+    loop = build(load_experiment(CNN, short(0.1)))
+    c = loop.ctrl
+    nb, o = c.nb, c.o_pe
+    rng = np.random.default_rng(3)
+    z = loop.z0.copy()
+    z[4 : 4 + 2 * nb] = rng.normal(size=2 * nb)  # W1, W2
+    z[o : o + 4 + nb] = rng.normal(size=4 + nb)  # z2, Af, z4, Bf, phif
+    Ps = []
+    for i in range(2):
+        M = rng.normal(size=(nb, nb))
+        P = M @ M.T + 0.1 * np.eye(nb)
+        Ps.append(P)
+        start = o + 4 + nb + i * nb * nb
+        z[start : start + nb * nb] = P.ravel()
+    xm = z[:4] + rng.normal(scale=0.1, size=4)
+    r = (0.1, 0.2, -0.1, 0.05, 0.3)
+    law = mn.model_neural_law(c, z, xm, r)
+    dz = np.zeros_like(z)
+    mn.prediction_error_rates(c, z, dz, xm, law)
+    y = mn.learning_targets(c, z, xm, law)
+    phif = z[o + 4 : o + 4 + nb]
+    m2 = 1.0 + phif @ phif
+    for i in range(2):
+        W, P = z[4 + i * nb : 4 + (i + 1) * nb], Ps[i]
+        g = P @ phif
+        eps = W @ phif - y[i]
+        np.testing.assert_allclose(dz[4 + i * nb : 4 + (i + 1) * nb], -g * eps / m2, rtol=1e-12)
+        dP = c.beta * (P - P @ P / c.p0) - np.outer(g, g) / m2
+        start = o + 4 + nb + i * nb * nb
+        got = dz[start : start + nb * nb].reshape(nb, nb)
+        np.testing.assert_allclose(got, dP, rtol=1e-12, atol=1e-12 * np.abs(dP).max())
+        assert np.array_equal(got, got.T)
+
+
 def test_the_observer_removes_a_constant_disturbance_with_its_time_constant(tmp_path):
     """The observer alone (networks frozen at zero), constant torques from t = 0: its estimates
     are d (1 - exp(-lo t)) in closed form (to the integration error), and the tracking error

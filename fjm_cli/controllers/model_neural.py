@@ -71,6 +71,7 @@ class ModelNeuralCtl(NamedTuple):
     o_dob: int  # index in z of the observer's states (0: none)
     max_torque: float  # the drive's own limit (inf: none), for the applied torque
     g: np.ndarray  # scratch (nb,): P phif
+    row: np.ndarray  # scratch (nb,): a row of P^2
 
 
 MODEL_NEURAL_SIGNALS: tuple[tuple[str, str], ...] = (
@@ -251,8 +252,9 @@ def prediction_error_rates(c: ModelNeuralCtl, z, dz, xm, law: ModelNeuralLaw) ->
     """The prediction-error law (docs/controllers.md, "Networks that learn"), for i = 1, 2:
     eps_i = W_i' phif - y_i, m^2 = 1 + phif' phif, dW_i/dt = -P_i phif eps_i / m^2,
     dP_i/dt = beta (P_i - P_i^2 / p0) - P_i phif phif' P_i / m^2, and the filters
-    z2, Af, z4, Bf, phif (all lam / (s + lam)). P_i stays symmetric to the bit (both
-    triangles are the same products summed in the same order)."""
+    z2, Af, z4, Bf, phif (all lam / (s + lam)). P_i stays symmetric to the bit: P(0) = p0 I
+    and dP/dt's upper triangle is computed and mirrored (the lower one would be the same
+    products summed in the same order, so the bits are those of the full product)."""
     nb, lam, o = c.nb, c.lam, c.o_pe
     A, B = applied_accelerations(c, law, xm)
     y1, y2 = learning_targets(c, z, xm, law)
@@ -265,26 +267,40 @@ def prediction_error_rates(c: ModelNeuralCtl, z, dz, xm, law: ModelNeuralLaw) ->
     for j in range(nb):
         dz[of + j] = lam * (c.phi[j] - z[of + j])
         m2 += z[of + j] * z[of + j]
-    g = c.g
+    g, row = c.g, c.row
+    # Each sum below runs over its index in order from 0.0, as written in the docstring, but
+    # the loops are interchanged so that the innermost one runs over independent sums (a row of
+    # P phif or of P^2 at once), which the compiler vectorises: the same bits, without a
+    # serial chain of nb dependent additions per element (the learning CNN's 30 s run:
+    # 2.6-2.8 s against 4.8-5.0 s). Offsets are unsigned (``common.dot_at``).
+    n = np.uint64(nb)
     for i in range(2):
-        ow = 4 + i * nb
-        op = of + nb + i * nb * nb
+        ow = np.uint64(4) + np.uint64(i) * n
+        op = np.uint64(of) + n + np.uint64(i) * n * n
         eps = -(y1 if i == 0 else y2)
-        for j in range(nb):
+        for j in range(n):
             eps += z[ow + j] * z[of + j]
-        for a in range(nb):
-            s = 0.0
-            for b in range(nb):
-                s += z[op + a * nb + b] * z[of + b]
-            g[a] = s
-        for a in range(nb):
+        for a in range(n):
+            g[a] = 0.0
+        for b in range(n):  # g = P phif
+            fb = z[np.uint64(of) + b]
+            for a in range(n):
+                g[a] += z[op + a * n + b] * fb
+        for a in range(n):
             dz[ow + a] = 0.0 if c.frozen else -g[a] * eps / m2
-            for b in range(nb):
-                pp = 0.0
-                for k in range(nb):
-                    pp += z[op + a * nb + k] * z[op + k * nb + b]
-                P_ab = z[op + a * nb + b]
-                dz[op + a * nb + b] = c.beta * (P_ab - pp / c.p0) - g[a] * g[b] / m2
+            # the upper triangle, mirrored: P is symmetric to the bit, so dP[b, a] would be
+            # the same products in the same order (and g[b] g[a] = g[a] g[b] exactly)
+            for b in range(a, n):
+                row[b] = 0.0
+            for k in range(n):  # row = (P P)[a, a:]
+                pak = z[op + a * n + k]
+                for b in range(a, n):
+                    row[b] += pak * z[op + k * n + b]
+            for b in range(a, n):
+                P_ab = z[op + a * n + b]
+                rate = c.beta * (P_ab - row[b] / c.p0) - g[a] * g[b] / m2
+                dz[op + a * n + b] = rate
+                dz[op + b * n + a] = rate
 
 
 @jit

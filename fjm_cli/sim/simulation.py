@@ -135,7 +135,7 @@ def model_neural_part(c: ModelNeuralController, plant: PlantParams):
         n_coulomb=c.coulomb_terms, v0=c.coulomb_velocity, ratio=2.5, lam=ad.bandwidth,
         beta=ad.beta, p0=ad.p0, o_pe=o_pe, observer=c.observer is not None,
         lo=c.observer.bandwidth if c.observer else 0.0, o_dob=o_dob, max_torque=np.inf,
-        g=np.zeros(nb),
+        g=np.zeros(nb), row=np.zeros(nb),
     )  # fmt: skip
     z0 = np.zeros(mn.model_neural_state_size(ctrl))
     z0[2 * nb + 3] = (ai.initial or 2.0 * J) if ai else J
