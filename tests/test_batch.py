@@ -142,24 +142,32 @@ def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torq
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref", "drift", "torques", "held"),
+    ("rbf", "shared_ref", "drift", "torques", "held", "law", "inputs", "observer"),
     [
-        (False, True, False, False, False),
-        (False, False, True, False, False),
-        (True, True, False, True, False),
-        (False, True, False, True, True),
+        (False, True, False, False, False, "tracking", "state", False),
+        (False, False, True, False, False, "tracking", "state", False),
+        (True, True, False, True, False, "tracking", "state", False),
+        (False, True, False, True, True, "tracking", "state", False),
+        (False, True, False, True, False, "prediction-error", "reference", False),
+        (False, False, False, False, True, "prediction-error", "reference", True),
+        (True, True, True, True, False, "prediction-error", "state", False),
+        (True, True, False, False, False, "prediction-error", "reference", True),
+        (False, True, True, True, True, "tracking", "state", True),
     ],
     ids=["model-cnn", "model-cnn-refs-varying-parameters", "model-rbf-torques",
-         "model-cnn-torques-noise-random"],
+         "model-cnn-torques-noise-random", "learning-cnn-torques",
+         "learning-cnn-observer-refs-noise", "learning-rbf-state-everything",
+         "learning-rbf-observer", "model-cnn-observer-everything"],
 )  # fmt: skip
 def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
-    rbf, shared_ref, drift, torques, held
+    rbf, shared_ref, drift, torques, held, law, inputs, observer
 ):
-    """model-neural (controllers.model_neural, the tracking law on the state's inputs) in the
-    batched loop: gains, sigma, Gamma, input scales, filter time, plant and reference drawn per
-    point, half the points adapt their inertia (with bounds that the projection reaches); a
-    point in four has a divergence bound that the filters' transient crosses, so lanes stop at
-    their own times."""
+    """model-neural (controllers.model_neural) in the batched loop, either law, on the state or
+    on the reference, with or without the observer: gains, sigma, Gamma, the learning filters,
+    forgetting and p0, input scales, Coulomb velocity, filter time, plant and reference drawn
+    per point, half the points adapt their inertia (with bounds that the projection reaches);
+    a point in four has a tracking-error bound, and with the tracking law another a divergence
+    bound that the filters' transient crosses, so lanes stop at their own times."""
     rng = np.random.default_rng(6)
     exps = []
     for i, e in enumerate(varied(12, 7, False, shared_ref, drift, False, torques, held)):
@@ -169,10 +177,19 @@ def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
             "gains": {f"k{j}": float(rng.uniform(0.8, 3.0)) for j in (1, 2, 3, 4)},
             "input_scales": [float(rng.uniform(0.2, 1.0)) for _ in range(3)]
             + [float(rng.uniform(1.0, 3.0))],
-            "adaptation": {"gamma": [float(rng.uniform(50.0, 500.0)) for _ in range(2)],
-                           "sigma": float(rng.uniform(0.05, 0.5))},
+            "adaptation": {"law": law,
+                           "gamma": [float(rng.uniform(50.0, 500.0)) for _ in range(2)],
+                           "sigma": float(rng.uniform(0.05, 0.5)),
+                           "bandwidth": float(rng.uniform(10.0, 40.0)),
+                           "beta": float(rng.uniform(0.5, 4.0)),
+                           "p0": float(rng.uniform(10.0, 1000.0))},
             "filter_time": float(rng.uniform(0.005, 0.02)),
+            "network_inputs": inputs,
+            "coulomb_terms": 3,
+            "coulomb_velocity": float(rng.uniform(0.001, 0.01)),
         }  # fmt: skip
+        if observer:
+            d["controller"]["observer"] = {"bandwidth": float(rng.uniform(10.0, 40.0))}
         if rbf:
             d["controller"]["approximator"] = {
                 "kind": "rbf", "nodes": 4, "width": float(rng.uniform(0.5, 1.5)),
@@ -183,7 +200,8 @@ def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
                 "gain": float(rng.uniform(1.0, 50.0)), "lower": 0.2, "upper": 0.22,
             }  # fmt: skip
         d["plant"]["initial_state"] = [0.0, 0.0, 0.0, 0.0]
-        if i % 4 == 3:
+        d["simulation"]["error_bound"] = float(rng.uniform(1e-3, 0.03)) if i % 4 == 1 else None
+        if i % 4 == 3 and law == "tracking":
             d["simulation"]["divergence_bound"] = float(rng.uniform(20.0, 1000.0))
         exps.append(validate(d))
     keys = {batch.batch_key(e) for e in exps}

@@ -24,7 +24,8 @@ small = st.floats(-0.2, 0.2)
 
 @st.composite
 def model_neural_fields(draw) -> dict:
-    """model-neural's own fields, batched ones and (at times) ones that run scalar."""
+    """model-neural's own fields: either law, reference inputs, the observer, and at times
+    frozen weights (which run scalar)."""
     c: dict = {}
     if draw(st.booleans()):
         c["approximator"] = draw(
@@ -38,14 +39,16 @@ def model_neural_fields(draw) -> dict:
         c["filter_time"] = draw(st.floats(0.005, 0.02))
     if draw(st.booleans()):
         c["adaptive_inertia"] = {"gain": draw(st.floats(0.5, 5.0)), "lower": 0.1, "upper": 0.5}
-    unread = draw(st.sampled_from([None, "law", "observer", "inputs", "frozen"]))
-    if unread == "law":
-        c.setdefault("adaptation", {})["law"] = "prediction-error"
-    elif unread == "observer":
-        c["observer"] = {"bandwidth": 20.0}
-    elif unread == "inputs":
+    if draw(st.booleans()):
+        c.setdefault("adaptation", {}).update(
+            {"law": "prediction-error", "beta": draw(st.floats(0.5, 4.0)), "p0": 100.0}
+        )
+    if draw(st.booleans()):
+        c["observer"] = {"bandwidth": draw(st.floats(10.0, 40.0))}
+    if draw(st.booleans()):
         c["network_inputs"] = "reference"
-    elif unread == "frozen":
+        c["coulomb_terms"] = draw(st.integers(0, 3))
+    if draw(st.integers(0, 4)) == 0:  # frozen weights run scalar
         c.setdefault("adaptation", {})["frozen"] = True
     return c
 
@@ -81,9 +84,7 @@ def experiments(draw) -> dict:
     kind = draw(st.sampled_from(["neural", "pd", "model-neural"]))
     if kind == "pd":  # the PD, batched too
         c = {"kind": "pd", "kd": draw(pos)}
-    elif (
-        kind == "model-neural"
-    ):  # model-neural: batched with the tracking law on the state's inputs only
+    elif kind == "model-neural":  # batched unless its weights are frozen
         c = {"kind": "model-neural", "gains": c["gains"], **draw(model_neural_fields())}
     exp["controller"] = c
     unc: dict = {}
@@ -158,15 +159,15 @@ def test_inclusion_decides_what_is_batched() -> None:
     assert batch_key(validate({"controller": {"kind": "model-neural"}})) is not None
     inertia = {"kind": "model-neural", "adaptive_inertia": {"gain": 2.0}}
     assert batch_key(validate({"controller": inertia})) is not None
+    learning = {"kind": "model-neural", "adaptation": {"law": "prediction-error"},
+                "network_inputs": "reference", "observer": {"bandwidth": 20.0}}  # fmt: skip
+    assert batch_key(validate({"controller": learning})) is not None
     assert batch_key(validate({"uncertainty": {"noise": {"std": [1e-4, 0, 0, 0]}}})) is not None
     random = {"motor": {"random": {"std": 0.01}}}
     assert batch_key(validate({"uncertainty": {"disturbances": random}})) is not None
     for unread in (
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
-        {"controller": {"kind": "model-neural", "adaptation": {"law": "prediction-error"}}},
-        {"controller": {"kind": "model-neural", "observer": {"bandwidth": 20.0}}},
-        {"controller": {"kind": "model-neural", "network_inputs": "reference"}},
         {"controller": {"kind": "model-neural", "adaptation": {"frozen": True}}},
         {"controller": {"kind": "exact"}},
     ):

@@ -59,7 +59,8 @@ def sweep(
         typer.Option(
             min=1,
             help="Points per unit of work (default: chosen, up to 16). Single-link points of the "
-            "paper controller or the PD that share their structure run in one vectorised loop "
+            "paper controller, model-neural or the PD that share their structure run in one "
+            "vectorised loop "
             "(docs/speed.md says which); 1 runs them one by one. "
             "The results are the same to the last bit.",
         ),

@@ -1,8 +1,9 @@
-"""Many sweep points in one loop: the paper's controller or the PD on the single link,
-vectorised across points.
+"""Many sweep points in one loop: the paper's controller, model-neural or the PD on the single
+link, vectorised across points.
 
 A batch holds B experiments that share their structure (the single link, the ``neural``
-controller with the same network kind and basis size or the ``pd``, the same dt and number of
+controller with the same network kind and basis size, the ``model-neural`` with the same
+network, law, inputs and observer (not frozen), or the ``pd``, the same dt and number of
 steps, the same number of reference terms, the same kinds of time-varying parameters and
 disturbance torques, with or without a torque limit and per-step random signals, and no other
 ``uncertainty:``); every parameter may differ, and each point draws its own random signals
@@ -86,7 +87,11 @@ class BatchParams(NamedTuple):
     held: bool  # every point draws per-step random signals (noise, random torques): W.H
     kp: np.ndarray  # (B,) PD: [N m/rad] (unread by NEURAL)
     kd: np.ndarray  # (B,) PD: [N m s/rad]
-    mn: np.ndarray  # (N_MN, B) MODEL_NEURAL's constants (rows MN_B0..MN_S0 + 3; zeros else)
+    mn: np.ndarray  # (N_MN, B) MODEL_NEURAL's constants (rows MN_B0..MN_V0; zeros else)
+    mn_pe: bool  # MODEL_NEURAL: the prediction-error law (else tracking)
+    mn_ref: bool  # MODEL_NEURAL: reference inputs (else the state's)
+    mn_obs: bool  # MODEL_NEURAL: the disturbance observer
+    n_coulomb: int  # MODEL_NEURAL with reference inputs: the Coulomb-like terms
 
 
 class BatchWork(NamedTuple):
@@ -108,6 +113,8 @@ class BatchWork(NamedTuple):
     xm: np.ndarray  # (4, B) the measured state (with P.held: the state plus the noise)
     H: np.ndarray  # (rows, 6, B) the held signals of steps k_start.. (``HeldStream`` columns)
     U: np.ndarray  # (4, B) MODEL_NEURAL: the networks' inputs tanh(x_i / s_i)
+    G: np.ndarray  # (nb, B) MODEL_NEURAL's prediction-error law: P phif
+    ROW: np.ndarray  # (nb, B) and a row of P^2
 
 
 # rows of BatchWork.tmp (R_D..R_K: the relative factors of the time-varying parameters;
@@ -116,12 +123,17 @@ class BatchWork(NamedTuple):
 E1H, D2H, E2H, TAU, E1, E2, E3, E4, LEAK, SIN, R_D, R_J, R_M, R_L, R_K, D_L, D_M, SQ, CQ = range(19)
 LAW_E1, NUM = 19, 20  # the law's e1 and the numerator of its tau (26)
 V, NORM = 21, 22  # MODEL_NEURAL: the motor acceleration asked for, 1 / (1 + phi'phi)
-N_TMP = 23
+# and: the filters' inputs, the nominal accelerations A and B, J_used, the motor network in
+# motor-acceleration units, the targets y1, y2, m^2, eps, a Coulomb term's velocity scale
+IN1, IN2, A_NOM, B_NOM, J_USED, N2A, Y1, Y2, M2, EPS, VC = range(23, 34)
+N_TMP = 34
 NEURAL, PD, MODEL_NEURAL = 0, 1, 2  # BatchParams.law
 # rows of BatchParams.mn: ``controllers.model_neural.ModelNeuralCtl``'s b0, c0, k0, J0, sigma,
-# tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, then its 4 input scales
+# tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, its 4 input scales, lam, beta, p0, lo, v0
+# and ratio
 MN_B0, MN_C0, MN_K0, MN_J0, MN_SIGMA, MN_TF, MN_ADAPT, MN_JG, MN_JMIN, MN_JMAX, MN_S0 = range(11)
-N_MN = MN_S0 + 4
+MN_LAM, MN_BETA, MN_P0, MN_LO, MN_V0, MN_RATIO = range(MN_S0 + 4, MN_S0 + 10)
+N_MN = MN_RATIO + 1
 
 
 @jit_inline
@@ -216,24 +228,31 @@ def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
 
 
 @jit_inline
+def batch_chebyshev(X: np.ndarray, n_in: int, order: int, phi: np.ndarray) -> None:
+    """phi[:, b] = (1, T1..Tn(x_0), ..., T1..Tn(x_{n_in - 1})) of X[:, b], eq. (3)-(4), in the
+    order of operations of ``approximators.chebyshev_basis``."""
+    B = np.uint64(X.shape[1])
+    for b in range(B):
+        phi[0, b] = 1.0
+    for j in range(n_in):
+        base = 1 + j * order
+        for b in range(B):
+            phi[base, b] = X[j, b]
+        if order > 1:
+            for b in range(B):
+                phi[base + 1, b] = 2.0 * X[j, b] * phi[base, b] - 1.0
+        for i in range(2, order):
+            for b in range(B):
+                phi[base + i, b] = 2.0 * X[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
+
+
+@jit_inline
 def batch_basis(X: np.ndarray, P: BatchParams, phi: np.ndarray) -> None:
     """phi[:, b] = ``approximators.basis`` of the inputs X[0:4, b], every point."""
     B = np.uint64(X.shape[1])
     nb = P.nb
     if P.net_kind == CHEBYSHEV:  # approximators.chebyshev_basis
-        order = P.order
-        for b in range(B):
-            phi[0, b] = 1.0
-        for j in range(N_INPUTS):
-            base = 1 + j * order
-            for b in range(B):
-                phi[base, b] = X[j, b]
-            if order > 1:
-                for b in range(B):
-                    phi[base + 1, b] = 2.0 * X[j, b] * phi[base, b] - 1.0
-            for i in range(2, order):
-                for b in range(B):
-                    phi[base + i, b] = 2.0 * X[j, b] * phi[base + i - 1, b] - phi[base + i - 2, b]
+        batch_chebyshev(X, N_INPUTS, P.order, phi)
     else:  # approximators.rbf_basis
         for n in range(nb):
             for b in range(B):
@@ -309,21 +328,53 @@ def batch_neural(
 
 
 @jit_inline
+def batch_reference_basis(Rs: np.ndarray, P: BatchParams, W: BatchWork) -> None:
+    """phi[:, b] = ``approximators.reference_basis`` of each point's reference Rs[:, b]."""
+    B = np.uint64(Rs.shape[1])
+    phi, U, T, M = W.phi, W.U, W.tmp, P.mn
+    for i in range(2):  # u0, u1: the scalar calls of tanh, each a loop of its own
+        for b in range(B):
+            U[i, b] = np.tanh(Rs[i, b] / M[MN_S0 + i, b])
+    if P.net_kind == CHEBYSHEV:
+        batch_chebyshev(U, 2, P.order, phi)
+        o = 1 + 2 * P.order
+    else:
+        o = P.centers.shape[0]
+        for n in range(o):
+            for b in range(B):
+                d0, d1 = U[0, b] - P.centers[n, 0, b], U[1, b] - P.centers[n, 1, b]
+                phi[n, b] = np.exp(-(d0 * d0 + d1 * d1) / (2.0 * P.width[b] * P.width[b]))
+    for b in range(B):
+        T[VC, b] = M[MN_V0, b]
+    for j in range(P.n_coulomb):
+        for b in range(B):
+            phi[o + j, b] = np.tanh(Rs[1, b] / T[VC, b])
+        for b in range(B):
+            T[VC, b] *= M[MN_RATIO, b]
+
+
+@jit_inline
 def batch_model_neural(
     X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
 ) -> None:  # fmt: skip
     """T[TAU] and the controller's rates dZ[4:]: ``controllers.model_neural.model_neural_control``
-    per point with the tracking law on the state's inputs and no observer (``sim.batch``
-    batches nothing else): the networks on tanh(x_i / s_i), the filtered residuals, the
-    nominal-model steps, ``model_neural_rates`` and ``inertia_rate`` (as selects)."""
+    per point: the networks on tanh(x_i / s_i) or on the reference, the filtered residuals
+    (with the observer's estimates), the nominal-model steps, ``model_neural_rates`` and
+    ``inertia_rate`` (its projection a select), then ``prediction_error_rates`` and
+    ``observer_rates`` (``sim.batch`` batches no frozen weights)."""
     B = np.uint64(Z.shape[1])
     nb = P.nb
     o1, o2, of = 4, 4 + nb, 4 + 2 * nb  # W1, W2, then f1, df1, f2, J_hat
+    o_pe = of + 4  # the prediction-error law's states, then the observer's
+    o_dob = o_pe + (4 + nb + 2 * nb * nb if P.mn_pe else 0)
     phi, T, U, M = W.phi, W.tmp, W.U, P.mn
-    for i in range(N_INPUTS):  # the scalar calls of tanh, each a loop of its own
-        for b in range(B):
-            U[i, b] = np.tanh(X[i, b] / M[MN_S0 + i, b])
-    batch_basis(U, P, phi)
+    if P.mn_ref:
+        batch_reference_basis(Rs, P, W)
+    else:
+        for i in range(N_INPUTS):  # the scalar calls of tanh, each a loop of its own
+            for b in range(B):
+                U[i, b] = np.tanh(X[i, b] / M[MN_S0 + i, b])
+        batch_basis(U, P, phi)
     for b in range(B):
         T[E1H, b] = 0.0
         T[D2H, b] = 0.0
@@ -336,16 +387,32 @@ def batch_model_neural(
     for b in range(B):
         T[SQ, b] = np.sin(X[0, b])
         T[CQ, b] = np.cos(X[0, b])
+    if P.mn_pe:  # the filters' inputs: n1, and n2 (tracking) or b0 n2 (prediction error)
+        for b in range(B):
+            T[IN1, b], T[IN2, b] = T[E1H, b], M[MN_B0, b] * T[D2H, b]
+            T[N2A, b] = T[D2H, b]
+    else:
+        for b in range(B):
+            T[IN1, b], T[IN2, b] = T[E1H, b], T[D2H, b]
+            T[N2A, b] = T[D2H, b] / M[MN_B0, b]
+    if P.mn_obs:  # plus the observer's estimates of the networks' remainders
+        for b in range(B):
+            lo = M[MN_LO, b]
+            dob1 = lo * (X[1, b] - Z[o_dob, b]) - Z[o_dob + 1, b]
+            dob2 = lo * (X[3, b] - Z[o_dob + 2, b]) - Z[o_dob + 3, b]
+            T[IN1, b] += dob1
+            T[IN2, b] += M[MN_B0, b] * dob2
     for b in range(B):  # model_neural_law and model_neural_steps
         b0, c0, tf = M[MN_B0, b], M[MN_C0, b], M[MN_TF, b]
         k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
         r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
-        n1, n2 = T[E1H, b], T[D2H, b]
+        in1, in2 = T[IN1, b], T[IN2, b]
         f1, df1, f2, J_hat = Z[of, b], Z[of + 1, b], Z[of + 2, b], Z[of + 3, b]
         x1, x2, x3, x4 = X[0, b], X[1, b], X[2, b], X[3, b]
         s1, c1 = T[SQ, b], T[CQ, b]
-        ddf1 = (n1 - f1 - 2.0 * tf * df1) / (tf * tf)
-        df2 = (n2 - f2) / tf
+        T[A_NOM, b] = b0 * (x3 - x1) - c0 * s1
+        ddf1 = (in1 - f1 - 2.0 * tf * df1) / (tf * tf)
+        df2 = (in2 - f2) / tf
         g0 = c0 * s1
         a_hat = b0 * (x3 - x1) - g0 + f1
         g1 = c0 * c1 * x2
@@ -372,7 +439,7 @@ def batch_model_neural(
         v = (dX4d - k4 * e4 - e3 - f2) / b0
         J_used = J_hat if M[MN_ADAPT, b] != 0.0 else M[MN_J0, b]
         T[TAU, b] = J_used * v - M[MN_K0, b] * (x1 - x3)
-        T[E2, b], T[E4, b], T[V, b] = e2, e4, v
+        T[E2, b], T[E4, b], T[V, b], T[J_USED, b] = e2, e4, v, J_used
         T[NORM, b] = 1.0 / (1.0 + T[E2H, b])
         dZ[of, b] = Z[of + 1, b]
         dZ[of + 1, b] = ddf1
@@ -383,11 +450,83 @@ def batch_model_neural(
             (J_hat >= M[MN_JMAX, b]) & (rate > 0.0)
         )
         dZ[of + 3, b] = 0.0 if pinned | (M[MN_ADAPT, b] == 0.0) else rate
-    for j in range(nb):  # model_neural_rates: dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
+    if P.mn_pe or P.mn_obs:  # applied_accelerations: B with the torque the drive applies
         for b in range(B):
-            norm, sigma = T[NORM, b], M[MN_SIGMA, b]
-            dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] * norm - sigma * Z[o1 + j, b])
-            dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E4, b] * norm - sigma * Z[o2 + j, b])
+            tau = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
+            T[B_NOM, b] = (M[MN_K0, b] * (X[0, b] - X[2, b]) + tau) / T[J_USED, b]
+    if P.mn_pe:
+        batch_prediction_error(X, Z, P, W, dZ, o_pe)
+    else:
+        for j in range(nb):  # model_neural_rates: dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
+            for b in range(B):
+                norm, sigma = T[NORM, b], M[MN_SIGMA, b]
+                dZ[o1 + j, b] = P.gamma1[b] * (phi[j, b] * T[E2, b] * norm - sigma * Z[o1 + j, b])
+                dZ[o2 + j, b] = P.gamma2[b] * (phi[j, b] * T[E4, b] * norm - sigma * Z[o2 + j, b])
+    if P.mn_obs:  # observer_rates
+        for b in range(B):
+            lo = M[MN_LO, b]
+            dZ[o_dob, b] = lo * (X[1, b] - Z[o_dob, b])
+            dZ[o_dob + 1, b] = lo * (T[A_NOM, b] + T[E1H, b] - Z[o_dob + 1, b])
+            dZ[o_dob + 2, b] = lo * (X[3, b] - Z[o_dob + 2, b])
+            dZ[o_dob + 3, b] = lo * (T[B_NOM, b] + T[N2A, b] - Z[o_dob + 3, b])
+
+
+@jit_inline
+def batch_prediction_error(
+    X: np.ndarray, Z: np.ndarray, P: BatchParams, W: BatchWork, dZ, o: int
+) -> None:  # fmt: skip
+    """``controllers.model_neural.prediction_error_rates`` per point, the same sums in the same
+    order (each over its index from 0.0; dP/dt's upper triangle, mirrored); the states from
+    Z[o]: z2, Af, z4, Bf, phif (nb), P1, P2 (nb x nb each)."""
+    B = np.uint64(Z.shape[1])
+    nb = P.nb
+    phi, T, M, G, ROW = W.phi, W.tmp, P.mn, W.G, W.ROW
+    for b in range(B):  # learning_targets and the filters of x2, A, x4 and B
+        lam = M[MN_LAM, b]
+        T[Y1, b] = lam * (X[1, b] - Z[o, b]) - Z[o + 1, b]
+        T[Y2, b] = lam * (X[3, b] - Z[o + 2, b]) - Z[o + 3, b]
+        dZ[o, b] = lam * (X[1, b] - Z[o, b])
+        dZ[o + 1, b] = lam * (T[A_NOM, b] - Z[o + 1, b])
+        dZ[o + 2, b] = lam * (X[3, b] - Z[o + 2, b])
+        dZ[o + 3, b] = lam * (T[B_NOM, b] - Z[o + 3, b])
+        T[M2, b] = 1.0
+    of = o + 4
+    for j in range(nb):
+        for b in range(B):
+            dZ[of + j, b] = M[MN_LAM, b] * (phi[j, b] - Z[of + j, b])
+            T[M2, b] += Z[of + j, b] * Z[of + j, b]
+    for i in range(2):
+        ow = 4 + i * nb
+        op = of + nb + i * nb * nb
+        for b in range(B):
+            T[EPS, b] = -(T[Y1, b] if i == 0 else T[Y2, b])
+        for j in range(nb):
+            for b in range(B):
+                T[EPS, b] += Z[ow + j, b] * Z[of + j, b]
+        for a in range(nb):
+            for b in range(B):
+                G[a, b] = 0.0
+        for c in range(nb):  # G = P phif
+            for a in range(nb):
+                for b in range(B):
+                    G[a, b] += Z[op + a * nb + c, b] * Z[of + c, b]
+        for a in range(nb):
+            for b in range(B):
+                dZ[ow + a, b] = -G[a, b] * T[EPS, b] / T[M2, b]
+            for c in range(a, nb):
+                for b in range(B):
+                    ROW[c, b] = 0.0
+            for k in range(nb):  # ROW = (P P)[a, a:]
+                for c in range(a, nb):
+                    for b in range(B):
+                        ROW[c, b] += Z[op + a * nb + k, b] * Z[op + k * nb + c, b]
+            for c in range(a, nb):
+                for b in range(B):
+                    P_ac = Z[op + a * nb + c, b]
+                    rate = M[MN_BETA, b] * (P_ac - ROW[c, b] / M[MN_P0, b])
+                    rate = rate - G[a, b] * G[c, b] / T[M2, b]
+                    dZ[op + a * nb + c, b] = rate
+                    dZ[op + c * nb + a, b] = rate
 
 
 @jit_inline
@@ -581,7 +720,8 @@ def batch_run(
 
 # BatchParams fields shared by every point (the rest have the points as their last axis)
 SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
-                    "dist_ch", "dist_kind", "saturated", "law", "held"})  # fmt: skip
+                    "dist_ch", "dist_kind", "saturated", "law", "held", "mn_pe", "mn_ref",
+                    "mn_obs", "n_coulomb"})  # fmt: skip
 # BatchWork fields that carry a point's state from step to step (the rest are scratch)
 CARRIED = ("active", "status", "steps", "acc", "kept")
 
@@ -615,4 +755,5 @@ def new_work(nz: int, nb: int, B: int, held_rows: int = 0) -> BatchWork:
         np.zeros((3, 5, B)), np.zeros((nb, B)), np.zeros((N_TMP, B)), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B),
         np.zeros((nz, B)), np.zeros((4, B)), np.zeros((held_rows, 6, B)), np.zeros((4, B)),
+        np.zeros((nb, B)), np.zeros((nb, B)),
     )  # fmt: skip

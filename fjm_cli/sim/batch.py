@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from fjm_cli.controllers.model_neural import ModelNeuralCtl
+from fjm_cli.controllers.model_neural import PREDICTION_ERROR, REFERENCE_INPUTS, ModelNeuralCtl
 from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
 from fjm_cli.io.config import (
@@ -51,14 +51,17 @@ BATCH_READS = (
     "controller.adaptation.alpha_init", "controller.adaptation.alpha_min",
     "controller.adaptation.floor_rate", "controller.adaptation.sigma",
     "controller.input_scales", "controller.filter_time", "controller.adaptive_inertia",
+    "controller.adaptation.law", "controller.adaptation.bandwidth", "controller.adaptation.beta",
+    "controller.adaptation.p0", "controller.network_inputs", "controller.coulomb_terms",
+    "controller.coulomb_velocity", "controller.observer",
     "simulation.dt",
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
     "uncertainty.disturbances", "uncertainty.actuator", "uncertainty.noise",
 )  # fmt: skip
 # ``uncertainty.actuator`` holds a rate limit too, which the batched loop does not apply:
-# batch_key refuses it. model-neural's other fields (its prediction-error law, reference
-# inputs, observer, frozen weights) are not read: a point that sets one runs scalar.
+# batch_key refuses it. Frozen weights (``controller.adaptation.frozen``) are not read: such a
+# point runs scalar.
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -119,8 +122,10 @@ def batch_key(exp: Experiment) -> tuple | None:
     else:
         a = c.approximator
         size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
-        if isinstance(c, ModelNeuralController):
-            size = ("model-neural", *size)
+        if isinstance(c, ModelNeuralController):  # what sets the law's code and its states
+            size = ("model-neural", *size, c.adaptation.law, c.network_inputs,
+                    c.coulomb_terms if c.network_inputs == "reference" else 0,
+                    c.observer is not None)  # fmt: skip
     s = exp.simulation
     varying = tuple(map(tuple, param_terms(unc.parameters)[:, :2].astype(int).tolist()))
     torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
@@ -208,16 +213,20 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         ctrl(lambda c: c.kp, (PD,)),
         ctrl(lambda c: c.kd, (PD,)),
         _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, len(exps))),
+        bool(mn and c0.learning == PREDICTION_ERROR),
+        bool(mn and c0.inputs == REFERENCE_INPUTS),
+        bool(mn and c0.observer),
+        int(c0.n_coulomb) if mn and c0.inputs == REFERENCE_INPUTS else 0,
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0
 
 
 def _model_neural_rows(ctrls: list[ModelNeuralCtl]) -> np.ndarray:
-    """BatchParams.mn: each point's ``ModelNeuralCtl`` constants, rows MN_B0..MN_S0 + 3."""
+    """BatchParams.mn: each point's ``ModelNeuralCtl`` constants, rows MN_B0..MN_RATIO."""
     rows = [
         [c.b0, c.c0, c.k0, c.J0, c.sigma, c.tf, 1.0 if c.adapt_J else 0.0, c.J_gain, c.J_min,
-         c.J_max, *c.scales]
+         c.J_max, *c.scales, c.lam, c.beta, c.p0, c.lo, c.v0, c.ratio]
         for c in ctrls
     ]  # fmt: skip
     out = np.ascontiguousarray(np.array(rows, dtype=np.float64).T)
