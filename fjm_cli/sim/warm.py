@@ -39,7 +39,21 @@ def _kinds() -> dict[str, dict]:
 
 
 KINDS: dict[str, dict] = _kinds()
-BATCH = "batched loop (single-link neural)"
+BATCH = "batched loop (single link: neural, model-neural, pd)"
+
+
+SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
+
+
+def _marker(name: str):
+    """The file that says the cache holds ``name`` compiled (``fjm_cli.sim.notice``'s)."""
+    from fjm_cli.core import jit as _jit
+    from fjm_cli.io.config import validate
+    from fjm_cli.sim import notice
+
+    if name == BATCH:
+        return _jit.cache_dir() / "compiled-batched"
+    return notice._marker(validate({**KINDS[name], "simulation": SIM}))
 
 
 def compile_kind(name: str) -> tuple[str, float]:
@@ -48,16 +62,16 @@ def compile_kind(name: str) -> tuple[str, float]:
 
     notice.ENABLED = False  # fjm warm says what it compiles
     t0 = time.perf_counter()
-    sim = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
     if name == BATCH:
         from fjm_cli.io.config import validate
         from fjm_cli.sim.batch import run_batch
 
-        run_batch([validate({"name": f"p{i}", "simulation": sim}) for i in range(2)])
+        run_batch([validate({"name": f"p{i}", "simulation": SIM}) for i in range(2)])
+        _marker(name).touch()
     else:
         from fjm_cli.sim.simulation import simulate
 
-        simulate({**KINDS[name], "simulation": sim})
+        simulate({**KINDS[name], "simulation": SIM})
     return name, time.perf_counter() - t0
 
 
@@ -96,12 +110,19 @@ def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
 
     jobs = min(jobs, os.cpu_count() or 1)
     what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
-    out(f"fjm: compiling {what} into {_jit.cache_dir()} ({jobs} at a time)")
+    cached = {n for n in names if _marker(n).exists()}
+    todo = len(names) - len(cached)
+    verb = (
+        "loading" if todo == 0 else "compiling" if not cached else f"compiling {todo} and loading"
+    )
+    out(f"fjm: {verb} {what} into {_jit.cache_dir()} ({jobs} at a time)")
     t0 = time.perf_counter()
     times = warm(jobs, names)
     for name, s in times.items():
-        out(f"  {short_name(name)}: {s:.1f} s")
-    out(f"fjm: compiled in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
+        out(
+            f"  {short_name(name)}: {s:.1f} s{' (loaded from the cache)' if name in cached else ''}"
+        )
+    out(f"fjm: ready in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
     return times
 
 
