@@ -109,6 +109,11 @@ def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) ->
 def main() -> None:
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
     jobs = os.cpu_count() or 1
+    from fjm_cli.sim.warm import BATCH, compile_kind
+
+    # the batched loop compiled (or loaded) first: the pool's workers then load it, and no
+    # compile time enters the batched sweep's wall time
+    print(f"{BATCH}: ready in {compile_kind(BATCH)[1]:.1f} s")
     only = os.environ.get("BENCH_SWEEP_CASES")  # e.g. "PD,model-neural"; default: every case
     picked = [c for c in CASES if only is None or c[0] in only.split(",")]
     cases = {label: sweep_case(label, config, space, n, jobs) for label, config, space in picked}
