@@ -249,18 +249,31 @@ def test_model_neural_inertia_reaches_its_bounds_in_the_batch():
     assert pinned >= 2  # bounds were reached and held
 
 
-@pytest.mark.parametrize("held", [False, True], ids=["torques", "torques-noise-random"])
-def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, held):
+@pytest.mark.parametrize(
+    ("held", "learning"), [(False, False), (True, False), (True, True)],
+    ids=["torques", "torques-noise-random", "learning-torques-noise-random"],
+)  # fmt: skip
+def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, held, learning):
     """Once half the lanes have diverged the batch goes on with the others only
     (``loops.batched.compact``, checked every COMPACT_EVERY steps, here 500): every point
     still equals its scalar run (with held signals: each kept lane's stream goes on in
-    order), and the batch did shrink."""
+    order), and the batch did shrink. ``learning``: model-neural with the prediction-error
+    law, the reference's inputs and the observer (its per-point constants and scratch go
+    through the compaction too)."""
     from fjm_cli.loops import batched
 
     exps = varied(12, 3, torques=True, held=held)
-    for i in range(9):  # nine of twelve start off the reference and diverge, at their times
+    for i in range(12):
         d = exps[i].to_dict()
-        d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
+        if learning:
+            d["controller"] = {"kind": "model-neural", "network_inputs": "reference",
+                               "adaptation": {"law": "prediction-error", "p0": 50.0 + i},
+                               "observer": {"bandwidth": 15.0 + i}}  # fmt: skip
+        if i < 9:  # nine of twelve start off the reference (or cross a bound), at their times
+            if learning:
+                d["simulation"]["error_bound"] = 0.002 + 0.002 * i
+            else:
+                d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
         exps[i] = validate(d)
     sizes = []
 
