@@ -9,6 +9,7 @@ compile time of each kind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -67,7 +68,8 @@ def compile_kind(name: str) -> tuple[str, float]:
         from fjm_cli.sim.batch import run_batch
 
         run_batch([validate({"name": f"p{i}", "simulation": SIM}) for i in range(2)])
-        _marker(name).touch()
+        with contextlib.suppress(OSError):  # only the next message depends on it
+            _marker(name).touch()
     else:
         from fjm_cli.sim.simulation import simulate
 
@@ -112,10 +114,13 @@ def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
     what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
     cached = {n for n in names if _marker(n).exists()}
     todo = len(names) - len(cached)
-    verb = (
-        "loading" if todo == 0 else "compiling" if not cached else f"compiling {todo} and loading"
-    )
-    out(f"fjm: {verb} {what} into {_jit.cache_dir()} ({jobs} at a time)")
+    if todo == 0:
+        verb = f"loading {what} from"
+    elif not cached:
+        verb = f"compiling {what} into"
+    else:
+        verb = f"{what}: compiling {todo}, loading {len(cached)}, in"
+    out(f"fjm: {verb} {_jit.cache_dir()} ({jobs} at a time)")
     t0 = time.perf_counter()
     times = warm(jobs, names)
     for name, s in times.items():
