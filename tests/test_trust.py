@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -484,7 +485,7 @@ def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path
          "-j", "2", "--batch", "1", "--set", "simulation.duration=4",
          "--set", "simulation.steady_state_from=1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "CI": "true"},
+        env={**os.environ, "CI": "true", "PYTHONFAULTHANDLER": "1"},
     )  # fmt: skip
     killed = False
     deadline = time.monotonic() + 120
@@ -495,7 +496,12 @@ def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path
         if done >= 1 and kids:
             os.kill(kids[-1], 9)
             killed = True
-    _, err = proc.communicate(timeout=300)
+    try:
+        _, err = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:  # say where it hangs: faulthandler prints every thread
+        os.kill(proc.pid, signal.SIGABRT)
+        _, err = proc.communicate(timeout=60)
+        pytest.fail(f"the sweep hung after its worker was killed:\n{err[-8000:]}")
     assert killed, "no worker to kill"
     assert proc.returncode == 0, err
     got = rows(out / "results.csv")
@@ -598,3 +604,29 @@ def test_the_api_takes_sets_and_overlays_like_the_cli(tmp_path: Path) -> None:
     cli = json.loads((out / "metrics.json").read_text())
     assert by_name.metrics["itae"] == by_dict.metrics["itae"] == cli["itae"]
     assert set(dir(fjm_cli)) >= {"simulate", "compare", "sweep"}
+
+
+def _die_mid_result(i: int, v: tuple) -> list:
+    """A pool task that leaves half a result in its worker's result pipe and dies: the
+    executor's manager thread then blocks reading the rest of it (what ``unstick`` ends)."""
+    import gc
+    import multiprocessing.queues
+    import struct
+
+    q = next(o for o in gc.get_objects() if isinstance(o, multiprocessing.queues.SimpleQueue))
+    os.write(q._writer.fileno(), struct.pack("!i", 1000) + b"x" * 10)
+    os._exit(1)
+
+
+def test_a_worker_that_dies_mid_result_does_not_hang_the_sweep(monkeypatch) -> None:
+    """The pool notices no dead worker whose result is half-written (its manager thread waits
+    for the rest): after STALL seconds the sweep kills the pool and runs the unit again on a
+    fresh one, then records it as lost; it never hangs."""
+    from fjm_cli.studies import sweep
+
+    monkeypatch.setattr(sweep, "STALL", 2.0)
+    got: dict = {}
+    t0 = time.monotonic()
+    sweep._run_pool([(0, (1.0,))], _die_mid_result, 1, lambda i, v, r: got.update({i: r}))
+    assert got[0]["status"] == "error" and got[0]["error"] == sweep.LOST
+    assert time.monotonic() - t0 < 120

@@ -708,6 +708,24 @@ class RestartingPool:
         except BrokenProcessPool:
             return self._fresh().submit(fn, *args)
 
+    def unstick(self) -> bool:
+        """After STALL seconds without a finished unit: if one of the pool's workers has died
+        and the executor has not noticed (its manager thread can block for good reading a
+        result that the dead worker left half-written), kill the pool's workers and close
+        the parent's end of the result pipe. The manager then reads EOF and fails the
+        futures in flight with BrokenProcessPool, which runs them again on a fresh pool, and
+        its thread ends (the interpreter joins it at exit). True if it did so. Uses the
+        executor's private ``_processes`` and ``_result_queue`` (CPython 3.9-3.13)."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        if not any(p.exitcode is not None for p in procs):
+            return False
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.kill()
+        with contextlib.suppress(Exception):
+            self.pool._result_queue._writer.close()  # type: ignore[union-attr]
+        return True
+
     def shutdown(self, wait: bool = True) -> None:
         if self.pool is not None:
             self.pool.shutdown(wait=wait, cancel_futures=not wait)
@@ -721,6 +739,7 @@ class RestartingPool:
 
 
 LOST = "the worker process died while computing this point (killed?), twice"
+STALL = 30.0  # [s] without a finished unit before the pool is checked for a dead worker
 
 
 def lost_rows(index: Any, reason: str = LOST) -> Any:
@@ -740,7 +759,10 @@ def _run_pool(todo, task, jobs, record) -> None:
             for i, v in itertools.islice(queue, 2 * jobs):
                 pending[pool.submit(task, i, v)] = (i, v, 0)
             while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                finished, _ = wait(pending, timeout=STALL, return_when=FIRST_COMPLETED)
+                if not finished:
+                    pool.unstick()
+                    continue
                 for fut in finished:
                     i, v, tries = pending.pop(fut)
                     try:
