@@ -84,6 +84,20 @@ def varied(
     return out
 
 
+def batched_as_scalar(exps: list, kind: str | None = None) -> list:
+    """The batch's metrics, checked: the points share one batch key (whose first element is
+    ``kind``, if given), every point equals its scalar run to the last bit, and some points
+    diverged while others did not. Returns the metrics."""
+    keys = {batch.batch_key(e) for e in exps}
+    assert len(keys) == 1 and None not in keys  # what a sweep of them would batch
+    if kind is not None:
+        assert next(iter(keys))[0] == kind
+    got = batch.run_batch(exps)
+    assert got == [simulate(e, record=False).metrics for e in exps]  # every metric, bit for bit
+    assert {m["status"] for m in got} == {"ok", "diverged"}  # neighbours unharmed
+    return got
+
+
 @pytest.mark.parametrize(
     ("rbf", "shared_ref", "drift", "error_bound", "torques", "held"),
     [(False, True, False, False, False, False), (False, False, False, False, False, False),
@@ -96,14 +110,7 @@ def varied(
 def test_every_point_is_its_scalar_run_to_the_last_bit(
     rbf, shared_ref, drift, error_bound, torques, held
 ):
-    exps = varied(12, 1, rbf, shared_ref, drift, error_bound, torques, held)
-    keys = {batch.batch_key(e) for e in exps}
-    assert len(keys) == 1 and None not in keys  # what a sweep of them would batch
-    got = batch.run_batch(exps)
-    want = [simulate(e, record=False).metrics for e in exps]
-    assert got == want  # every metric, status, t_end, diverged_at and reason, bit for bit
-    statuses = {m["status"] for m in got}
-    assert statuses == {"ok", "diverged"}  # divergence inside the batch, neighbours unharmed
+    got = batched_as_scalar(varied(12, 1, rbf, shared_ref, drift, error_bound, torques, held))
     assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
     if error_bound:
         assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
@@ -134,11 +141,7 @@ def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torq
         if i % 4 == 3:
             d["simulation"]["divergence_bound"] = float(rng.uniform(0.3, 0.6))
         exps.append(validate(d))
-    keys = {batch.batch_key(e) for e in exps}
-    assert len(keys) == 1 and next(iter(keys))[0] == "pd"
-    got = batch.run_batch(exps)
-    assert got == [simulate(e, record=False).metrics for e in exps]
-    assert {m["status"] for m in got} == {"ok", "diverged"}
+    batched_as_scalar(exps, "pd")
 
 
 @pytest.mark.parametrize(
@@ -204,11 +207,7 @@ def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
         if i % 4 == 3 and law == "tracking":
             d["simulation"]["divergence_bound"] = float(rng.uniform(20.0, 1000.0))
         exps.append(validate(d))
-    keys = {batch.batch_key(e) for e in exps}
-    assert len(keys) == 1 and next(iter(keys))[0] == "model-neural"
-    got = batch.run_batch(exps)
-    assert got == [simulate(e, record=False).metrics for e in exps]
-    assert {m["status"] for m in got} == {"ok", "diverged"}
+    got = batched_as_scalar(exps, "model-neural")
     assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
 
 

@@ -87,7 +87,7 @@ class BatchParams(NamedTuple):
     held: bool  # every point draws per-step random signals (noise, random torques): W.H
     kp: np.ndarray  # (B,) PD: [N m/rad] (unread by NEURAL)
     kd: np.ndarray  # (B,) PD: [N m s/rad]
-    mn: np.ndarray  # (N_MN, B) MODEL_NEURAL's constants (rows MN_B0..MN_V0; zeros else)
+    mn: np.ndarray  # (N_MN, B) MODEL_NEURAL's constants (rows MN_B0..MN_RATIO; zeros else)
     mn_pe: bool  # MODEL_NEURAL: the prediction-error law (else tracking)
     mn_ref: bool  # MODEL_NEURAL: reference inputs (else the state's)
     mn_obs: bool  # MODEL_NEURAL: the disturbance observer
