@@ -345,3 +345,32 @@ def test_sweep_rows_are_the_same_batched_or_not(tmp_path):
         rows[b] = (out / "results.csv").read_text()
     assert rows[1] == rows[4]
     assert ",diverged," in rows[4] and ",error," in rows[4] and ",ok," in rows[4]
+
+
+def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, monkeypatch):
+    """Through the CLI: ``--batch 80`` runs 80 points as one batch of 80 lanes (a unit had been
+    cut into batches of at most MAX_BATCH), and the default unit is up to MAX_BATCH points,
+    at least two units per job."""
+    import yaml
+
+    from fjm_cli.studies.sweep import batch_size
+
+    lanes: list[int] = []
+    real = batch.run_batch
+
+    def counting(exps):
+        lanes.append(len(exps))
+        return real(exps)
+
+    monkeypatch.setattr(batch, "run_batch", counting)
+    src = tmp_path / "cnn.yaml"
+    src.write_text(yaml.safe_dump(short(PAPER_CNN, 0.2, steady_state_from=0.1)))
+    r = CliRunner().invoke(
+        app,
+        ["sweep", str(src), "--param", "controller.gains.k1=1.0:3.0:80", "--batch", "80",
+         "--jobs", "1", "--out", str(tmp_path / "s"), "-q", "--no-plots"],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert lanes == [80]
+    assert batch.MAX_BATCH == 64
+    assert batch_size(1000, 2) == 64 and batch_size(100, 2) == 25 and batch_size(3, 2) == 1

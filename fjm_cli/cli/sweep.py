@@ -58,9 +58,9 @@ def sweep(
         int | None,
         typer.Option(
             min=1,
-            help="Points per unit of work (default: chosen, up to 16). Single-link points of the "
-            "paper controller, model-neural or the PD that share their structure run in one "
-            "vectorised loop "
+            help="Points per unit of work (default: chosen, up to 64, at least two units per job). "
+            "Single-link points of the paper controller, model-neural or the PD that share their "
+            "structure run in one vectorised loop, all of the unit's points at once "
             "(docs/speed.md says which); 1 runs them one by one. "
             "The results are the same to the last bit.",
         ),

@@ -32,7 +32,9 @@ from fjm_cli.loops.batched import (
 from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
 
-MAX_BATCH = 16  # points per batch: enough for the vector units, small enough to lose little
+# points per batch: a sweep's default. 64 lanes ran a 1000-point paper-CNN sweep 1.45x, PD 1.2x
+# and model-neural 1.2x faster than 16 (docs/speed.md); an interrupted batch loses seconds
+MAX_BATCH = 64
 # Steps between checks for diverged lanes: once half the lanes are done, the batch goes on
 # with the others only (a diverged lane would otherwise compute to the end, unread)
 COMPACT_EVERY = 4096
