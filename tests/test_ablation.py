@@ -48,6 +48,7 @@ def test_the_study_runs_every_controller_frozen_and_every_case(tmp_path):
     assert float(learning[0]["link_explained"]) > 0.5
     summary = (out / "summary.md").read_text()
     assert "## Targets for learning-cnn" in summary and "learning-cnn (frozen)" in summary
+    assert "(max |e1| for t >= 0.5 s)" in summary and "t >= 15" not in summary  # the runs' own
     assert (out / "ablation.png").stat().st_size > 10_000
 
 

@@ -192,6 +192,8 @@ def test_the_robust_study_takes_chain_experiments(tmp_path):
     summary = (out / "summary.md").read_text()
     line = next(x for x in summary.splitlines() if x.startswith("| 2link-pd |"))
     assert "| stiffness-drift max ss |" in summary and f"| {m['max_ss_error']:.2g} |" in line
+    ss = load_experiment(pd).simulation.steady_state_from  # the window it names is the runs'
+    assert f"max |e1| for t >= {ss:g} s [rad]" in summary and ss != 15.0
 
 
 def csv_rows(path: Path) -> list[dict]:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from fjm_cli.io.atomic import write_text
+from fjm_cli.studies.robust import steady_window
 
 # (case, the overlays of configs/scenarios/ it stacks)
 CASES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -74,7 +75,8 @@ def _run(task: tuple[str, str, str, list[str], list[str]]) -> dict[str, Any]:
     residuals = kinds.get(exp.controller.kind).residuals
     r = simulate(exp, record=residuals)
     name = exp.name + (" (frozen)" if role == "frozen" else "")
-    row: dict[str, Any] = {"controller": name, "role": role, "case": case}
+    row: dict[str, Any] = {"controller": name, "role": role, "case": case,
+                           "ss_from": exp.simulation.steady_state_from}  # fmt: skip
     row.update({k: r.metrics.get(k) for k in COLUMNS[3:9]})
     if residuals and r.ok:
         late = r.time >= exp.simulation.steady_state_from
@@ -183,7 +185,7 @@ def summarize(rows: list[dict[str, Any]], seconds: float = math.nan) -> str:
         "",
         f"{len(rows)} runs in {seconds:.0f} s. Regenerate: `make ablation`.",
         "",
-        "## Max steady-state error [rad] (max |e1| for t >= 15 s)",
+        f"## Max steady-state error [rad] (max |e1| for {steady_window(rows)})",
         "",
         *_table(rows, names, cases, "max_ss_error"),
         "",
@@ -214,7 +216,8 @@ def summarize(rows: list[dict[str, Any]], seconds: float = math.nan) -> str:
         "## What the networks explain (steady state)",
         "",
         "1 - RMS(true - network) / RMS(true) of the link and motor residuals of the nominal "
-        "model, t >= 15 s; in brackets the estimate the law uses (network plus observer, "
+        f"model, {steady_window(rows)}; in brackets the estimate the law uses (network plus "
+        "observer, "
         "filtered). '-': no residual (the nominal case) or a diverged run. This is stricter "
         "than the share of the mean square, 1 - MS(true - network) / MS(true) = "
         "1 - (1 - share)^2: 90 % here is 99 % of the mean square.",
@@ -308,7 +311,7 @@ def figure(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_ylim(lo, top)
     ax.set_xticks(np.arange(len(cases)), cases)
-    ax.set_ylabel("max steady-state error |e1|, t >= 15 s [rad]")
+    ax.set_ylabel(f"max steady-state error |e1|, {steady_window(rows)} [rad]")
     ax.set_title(
         "Ablation: each controller (dark) and its frozen twin (light), per case "
         "(hatched, x: diverged; nominal case in summary.md)"

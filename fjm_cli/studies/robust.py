@@ -107,7 +107,8 @@ def _run(task: tuple[str, str, str, list, list]) -> dict[str, Any]:
     learns = group == "scenario" and kinds.get(exp.controller.kind).residuals
     r = simulate(exp, record=learns)
     m = r.metrics
-    row = {"controller": exp.name, "group": group, "case": case}
+    row = {"controller": exp.name, "group": group, "case": case,
+           "ss_from": exp.simulation.steady_state_from}  # fmt: skip
     row.update({k: m.get(k) for k in COLUMNS[3:]})
     if learns and r.ok:
         late = r.time >= exp.simulation.steady_state_from
@@ -163,6 +164,15 @@ def _cell(r: dict[str, Any] | None) -> str:
     return f"{r['max_ss_error']:.2g}"
 
 
+def steady_window(rows: list[dict[str, Any]]) -> str:
+    """'t >= 15 s': the steady state of the rows' experiments (their steady_state_from)."""
+    starts = sorted({r["ss_from"] for r in rows if r.get("ss_from") is not None})
+    if not starts:
+        return "the steady state"
+    each = "" if len(starts) == 1 else " (each experiment's steady_state_from)"
+    return "t >= " + " or ".join(f"{v:g}" for v in starts) + " s" + each
+
+
 def summarize(rows: list[dict[str, Any]]) -> str:
     names = list(dict.fromkeys(r["controller"] for r in rows))
     cases = list(dict.fromkeys(r["case"] for r in rows if r["group"] == "scenario"))
@@ -190,7 +200,8 @@ def summarize(rows: list[dict[str, Any]]) -> str:
         cells = [n, itae, tv, *(_cell(by.get((n, c))) for c in cases), g, s]
         lines.append("| " + " | ".join(cells) + " |")
     notes = (
-        "\nmax ss: max |e1| for t >= 15 s [rad] (on a chain, the worst joint's). Grid: k1..k4 "
+        f"\nmax ss: max |e1| for {steady_window(rows)} [rad] (on a chain, the worst joint's). "
+        "Grid: k1..k4 "
         "together in "
         f"{', '.join(map(str, GAINS))} x the leakage n (paper's controller) or sigma "
         f"(model-neural) in {', '.join(map(str, LEAKAGES))}; the exact controller has gains "
@@ -202,7 +213,7 @@ def summarize(rows: list[dict[str, Any]]) -> str:
 
 def learning(rows: list[dict[str, Any]]) -> str:
     """Where the networks learn: the share of each true residual their estimate explains in
-    the steady state (t >= 15 s), per model-neural controller and scenario."""
+    the steady state (t >= steady_state_from), per model-neural controller and scenario."""
     have = [r for r in rows if "link_rms" in r]
     if not have:
         return ""
