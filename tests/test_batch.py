@@ -349,8 +349,9 @@ def test_sweep_rows_are_the_same_batched_or_not(tmp_path):
 
 def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, monkeypatch):
     """Through the CLI: ``--batch 80`` runs 80 points as one batch of 80 lanes (a unit had been
-    cut into batches of at most MAX_BATCH), and the default unit is up to MAX_BATCH points,
-    at least two units per job."""
+    cut into batches of 16), ``--batch 200`` as MAX_LANES and the rest (memory stays bounded
+    whatever the option says), with the same rows; the default unit is up to MAX_BATCH
+    points, at least two units per job."""
     import yaml
 
     from fjm_cli.studies.sweep import batch_size
@@ -364,13 +365,18 @@ def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, monkeypatch):
 
     monkeypatch.setattr(batch, "run_batch", counting)
     src = tmp_path / "cnn.yaml"
-    src.write_text(yaml.safe_dump(short(PAPER_CNN, 0.2, steady_state_from=0.1)))
-    r = CliRunner().invoke(
-        app,
-        ["sweep", str(src), "--param", "controller.gains.k1=1.0:3.0:80", "--batch", "80",
-         "--jobs", "1", "--out", str(tmp_path / "s"), "-q", "--no-plots"],
-    )  # fmt: skip
-    assert r.exit_code == 0, r.output
-    assert lanes == [80]
-    assert batch.MAX_BATCH == 64
+    src.write_text(yaml.safe_dump(short(PAPER_CNN, 0.05, steady_state_from=0.01)))
+    rows = []
+    for n in (80, 200):
+        out = tmp_path / f"s{n}"
+        r = CliRunner().invoke(
+            app,
+            ["sweep", str(src), "--param", "controller.gains.k1=1.0:3.0:200", "--batch", str(n),
+             "--jobs", "1", "--out", str(out), "-q", "--no-plots"],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+        rows.append((out / "results.csv").read_text())
+    assert lanes == [80, 80, 40, batch.MAX_LANES, 200 - batch.MAX_LANES]
+    assert rows[0] == rows[1]
+    assert batch.MAX_BATCH == 64 and batch.MAX_LANES == 128
     assert batch_size(1000, 2) == 64 and batch_size(100, 2) == 25 and batch_size(3, 2) == 1

@@ -32,9 +32,12 @@ from fjm_cli.loops.batched import (
 from fjm_cli.sim.simulation import REASONS, build, simulate
 from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
 
-# points per batch: a sweep's default. 64 lanes ran a 1000-point paper-CNN sweep 1.45x, PD 1.2x
-# and model-neural 1.2x faster than 16 (docs/speed.md); an interrupted batch loses seconds
+# points per unit of work, a sweep's default. 64 lanes ran a 1000-point paper-CNN sweep 1.45x,
+# PD 1.2x and model-neural 1.2x faster than 16 (docs/speed.md); an interrupted unit loses seconds
 MAX_BATCH = 64
+# the most points in one batched loop, whatever --batch says: memory stays bounded (a lane
+# holds its noise and torques for COMPACT_EVERY steps, 197 kB), and wider was slower (256)
+MAX_LANES = 128
 # Steps between checks for diverged lanes: once half the lanes are done, the batch goes on
 # with the others only (a diverged lane would otherwise compute to the end, unread)
 COMPACT_EVERY = 4096
@@ -289,7 +292,7 @@ def _metrics(W: Any, b: int, s: Any) -> dict[str, Any]:
     return m
 
 
-def run_many(exps: list[Experiment], max_batch: int = MAX_BATCH) -> list[dict[str, Any]]:
+def run_many(exps: list[Experiment], max_batch: int = MAX_LANES) -> list[dict[str, Any]]:
     """The metrics of every experiment, in order: batched where their keys agree (and there are
     at least two), scalar otherwise."""
     out: list[dict[str, Any] | None] = [None] * len(exps)

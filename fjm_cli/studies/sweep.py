@@ -371,7 +371,7 @@ def run_points(
         except ExperimentError as err:
             rows[n].update(status="error", error=str(err).replace("\n", " | "))
     try:
-        for n, m in zip(where, run_many(exps, max_batch=len(exps)), strict=True):  # one batch
+        for n, m in zip(where, run_many(exps), strict=True):  # one batch, up to MAX_LANES
             rows[n].update(m)
     except Exception:  # isolate the failure: point by point, each with its own error
         for n in where:
