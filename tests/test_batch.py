@@ -145,32 +145,39 @@ def test_pd_points_are_their_scalar_runs_to_the_last_bit(shared_ref, drift, torq
 
 
 @pytest.mark.parametrize(
-    ("rbf", "shared_ref", "drift", "torques", "held", "law", "inputs", "observer"),
+    ("rbf", "shared_ref", "drift", "torques", "held", "law", "inputs", "observer", "same_inputs"),
     [
-        (False, True, False, False, False, "tracking", "state", False),
-        (False, False, True, False, False, "tracking", "state", False),
-        (True, True, False, True, False, "tracking", "state", False),
-        (False, True, False, True, True, "tracking", "state", False),
-        (False, True, False, True, False, "prediction-error", "reference", False),
-        (False, False, False, False, True, "prediction-error", "reference", True),
-        (True, True, True, True, False, "prediction-error", "state", False),
-        (True, True, False, False, False, "prediction-error", "reference", True),
-        (False, True, True, True, True, "tracking", "state", True),
+        (False, True, False, False, False, "tracking", "state", False, False),
+        (False, False, True, False, False, "tracking", "state", False, False),
+        (True, True, False, True, False, "tracking", "state", False, False),
+        (False, True, False, True, True, "tracking", "state", False, False),
+        (False, True, False, True, False, "prediction-error", "reference", False, False),
+        (False, False, False, False, True, "prediction-error", "reference", True, False),
+        (True, True, True, True, False, "prediction-error", "state", False, False),
+        (True, True, False, False, False, "prediction-error", "reference", True, False),
+        (False, True, True, True, True, "tracking", "state", True, False),
+        (False, True, False, True, True, "prediction-error", "reference", True, True),
+        (True, True, True, False, False, "tracking", "reference", False, True),
+        (False, False, False, False, False, "prediction-error", "reference", False, True),
     ],
     ids=["model-cnn", "model-cnn-refs-varying-parameters", "model-rbf-torques",
          "model-cnn-torques-noise-random", "learning-cnn-torques",
          "learning-cnn-observer-refs-noise", "learning-rbf-state-everything",
-         "learning-rbf-observer", "model-cnn-observer-everything"],
+         "learning-rbf-observer", "model-cnn-observer-everything",
+         "learning-cnn-one-reference-basis", "model-rbf-one-reference-basis",
+         "learning-cnn-same-inputs-refs"],
 )  # fmt: skip
 def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
-    rbf, shared_ref, drift, torques, held, law, inputs, observer
+    rbf, shared_ref, drift, torques, held, law, inputs, observer, same_inputs
 ):
     """model-neural (controllers.model_neural) in the batched loop, either law, on the state or
     on the reference, with or without the observer: gains, sigma, Gamma, the learning filters,
     forgetting and p0, input scales, Coulomb velocity, filter time, plant and reference drawn
     per point, half the points adapt their inertia (with bounds that the projection reaches);
     a point in four has a tracking-error bound, and with the tracking law another a divergence
-    bound that the filters' transient crosses, so lanes stop at their own times."""
+    bound that the filters' transient crosses, so lanes stop at their own times. With
+    ``same_inputs`` every point has the same input scales and Coulomb velocity: on a shared
+    reference, the batch then evaluates the reference's tanh once, for point 0."""
     rng = np.random.default_rng(6)
     exps = []
     for i, e in enumerate(varied(12, 7, False, shared_ref, drift, False, torques, held)):
@@ -191,6 +198,8 @@ def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
             "coulomb_terms": 3,
             "coulomb_velocity": float(rng.uniform(0.001, 0.01)),
         }  # fmt: skip
+        if same_inputs:
+            d["controller"].update(input_scales=[0.5, 0.8, 0.5, 2.0], coulomb_velocity=0.004)
         if observer:
             d["controller"]["observer"] = {"bandwidth": float(rng.uniform(10.0, 40.0))}
         if rbf:
@@ -207,6 +216,8 @@ def test_model_neural_points_are_their_scalar_runs_to_the_last_bit(
         if i % 4 == 3 and law == "tracking":
             d["simulation"]["divergence_bound"] = float(rng.uniform(20.0, 1000.0))
         exps.append(validate(d))
+    once = batch._params(exps)[0].mn_ref_shared
+    assert once == (same_inputs and shared_ref and inputs == "reference")
     got = batched_as_scalar(exps, "model-neural")
     assert len({m["diverged_at"] for m in got if m["status"] == "diverged"}) > 1
 

@@ -92,6 +92,7 @@ class BatchParams(NamedTuple):
     mn_ref: bool  # MODEL_NEURAL: reference inputs (else the state's)
     mn_obs: bool  # MODEL_NEURAL: the disturbance observer
     n_coulomb: int  # MODEL_NEURAL with reference inputs: the Coulomb-like terms
+    mn_ref_shared: bool  # ... and shared_ref with the same s0, s1, v0, ratio: tanh once, point 0
 
 
 class BatchWork(NamedTuple):
@@ -331,10 +332,13 @@ def batch_neural(
 def batch_reference_basis(Rs: np.ndarray, P: BatchParams, W: BatchWork) -> None:
     """phi[:, b] = ``approximators.reference_basis`` of each point's reference Rs[:, b]."""
     B = np.uint64(Rs.shape[1])
+    B1 = np.uint64(1) if P.mn_ref_shared else B  # the same arguments everywhere: one tanh each
     phi, U, T, M = W.phi, W.U, W.tmp, P.mn
     for i in range(2):  # u0, u1: the scalar calls of tanh, each a loop of its own
-        for b in range(B):
+        for b in range(B1):
             U[i, b] = np.tanh(Rs[i, b] / M[MN_S0 + i, b])
+        for b in range(B1, B):
+            U[i, b] = U[i, 0]
     if P.net_kind == CHEBYSHEV:
         batch_chebyshev(U, 2, P.order, phi)
         o = 1 + 2 * P.order
@@ -347,8 +351,10 @@ def batch_reference_basis(Rs: np.ndarray, P: BatchParams, W: BatchWork) -> None:
     for b in range(B):
         T[VC, b] = M[MN_V0, b]
     for j in range(P.n_coulomb):
-        for b in range(B):
+        for b in range(B1):
             phi[o + j, b] = np.tanh(Rs[1, b] / T[VC, b])
+        for b in range(B1, B):
+            phi[o + j, b] = phi[o + j, 0]
         for b in range(B):
             T[VC, b] *= M[MN_RATIO, b]
 
@@ -721,7 +727,7 @@ def batch_run(
 # BatchParams fields shared by every point (the rest have the points as their last axis)
 SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
                     "dist_ch", "dist_kind", "saturated", "law", "held", "mn_pe", "mn_ref",
-                    "mn_obs", "n_coulomb"})  # fmt: skip
+                    "mn_obs", "n_coulomb", "mn_ref_shared"})  # fmt: skip
 # BatchWork fields that carry a point's state from step to step (the rest are scratch)
 CARRIED = ("active", "status", "steps", "acc", "kept")
 

@@ -163,6 +163,13 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
             return ctrl(lambda c: c.gamma1 if i == 1 else c.gamma2)
         return adapt(f"gamma{i}")
 
+    shared_ref = all(
+        np.array_equal(lp.ref.terms, loops[0].ref.terms) and lp.ref.offset == loops[0].ref.offset
+        for lp in loops
+    )
+    mn_rows = _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, 1))
+    mn_ref = bool(mn and c0.inputs == REFERENCE_INPUTS)
+    ref_rows = mn_rows[[bl.MN_S0, bl.MN_S0 + 1, bl.MN_V0, bl.MN_RATIO]]  # reference_basis's
     terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
     rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
     centers = (
@@ -195,11 +202,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         col(lambda e, lp: e.simulation.steady_state_from),
         col(lambda e, lp: e.simulation.divergence_bound),
         col(lambda e, lp: np.inf if e.simulation.error_bound is None else e.simulation.error_bound),
-        all(
-            np.array_equal(lp.ref.terms, loops[0].ref.terms)
-            and lp.ref.offset == loops[0].ref.offset
-            for lp in loops
-        ),
+        shared_ref,
         0 if pd else int(c0.net_kind),
         0 if pd else int(c0.order),
         0 if pd else int(c0.nb),
@@ -217,11 +220,12 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         has_held_signals(exps[0]),
         ctrl(lambda c: c.kp, (PD,)),
         ctrl(lambda c: c.kd, (PD,)),
-        _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, len(exps))),
+        mn_rows if mn else np.zeros((bl.N_MN, len(exps))),
         bool(mn and c0.learning == PREDICTION_ERROR),
-        bool(mn and c0.inputs == REFERENCE_INPUTS),
+        mn_ref,
         bool(mn and c0.observer),
-        int(c0.n_coulomb) if mn and c0.inputs == REFERENCE_INPUTS else 0,
+        int(c0.n_coulomb) if mn_ref else 0,
+        mn_ref and shared_ref and bool(np.all(ref_rows == ref_rows[:, :1])),
     )
     Z0 = np.ascontiguousarray(np.stack([lp.z0 for lp in loops], axis=-1))
     return P, Z0
