@@ -167,7 +167,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.array_equal(lp.ref.terms, loops[0].ref.terms) and lp.ref.offset == loops[0].ref.offset
         for lp in loops
     )
-    mn_rows = _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, 1))
+    mn_rows = (  # (N_MN, B), zeros for the other laws
+        _model_neural_rows([lp.ctrl for lp in loops]) if mn else np.zeros((bl.N_MN, len(exps)))
+    )
     mn_ref = bool(mn and c0.inputs == REFERENCE_INPUTS)
     ref_rows = mn_rows[[bl.MN_S0, bl.MN_S0 + 1, bl.MN_V0, bl.MN_RATIO]]  # reference_basis's
     terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
@@ -220,7 +222,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         has_held_signals(exps[0]),
         ctrl(lambda c: c.kp, (PD,)),
         ctrl(lambda c: c.kd, (PD,)),
-        mn_rows if mn else np.zeros((bl.N_MN, len(exps))),
+        mn_rows,
         bool(mn and c0.learning == PREDICTION_ERROR),
         mn_ref,
         bool(mn and c0.observer),
