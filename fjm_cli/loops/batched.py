@@ -28,7 +28,8 @@ branch per point, and its batch-mates go on. The batch stops when every point ha
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import types
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -197,7 +198,7 @@ def batch_rhs(
     elif P.law == MODEL_NEURAL:
         batch_model_neural(X, Z, Rs, P, W, dZ)
     else:
-        batch_neural(X, Z, Rs, P, W, dZ)
+        batch_neural(X, Z, 4, Rs, P, W, dZ)
     if P.saturated:  # loops.single_link.closed_loop_rhs: the actuator's limit, after the law
         for b in range(B):
             T[TAU, b] = min(P.max_torque[b], max(-P.max_torque[b], T[TAU, b]))
@@ -266,13 +267,13 @@ def batch_basis(X: np.ndarray, P: BatchParams, phi: np.ndarray) -> None:
 
 @jit_inline
 def batch_neural(
-    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W: BatchWork, dZ
+    X: np.ndarray, Z: np.ndarray, zo: int, Rs: np.ndarray, P, W, dZ
 ) -> None:  # fmt: skip
-    """T[TAU] and the network's rates dZ[4:]: ``controllers.neural_control`` per point, from
-    the measured plant state X and the network's own states Z[4:]."""
+    """T[TAU] and the network's rates dZ[zo:]: ``controllers.neural_joint`` per point, from
+    the measured state X (4, B) of the joint and the network's own states from Z[zo]."""
     B = np.uint64(Z.shape[1])
     nb = P.nb
-    o1, o2, o3, oa = 4, 4 + nb, 4 + 2 * nb, 4 + 3 * nb
+    o1, o2, o3, oa = zo, zo + nb, zo + 2 * nb, zo + 3 * nb
     phi, T = W.phi, W.tmp
     batch_basis(X, P, phi)
     for b in range(B):
@@ -613,14 +614,16 @@ def batch_plant(
 
 
 @jit_inline
-def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> None:
-    """``metrics.accumulate`` for every point, without branches on the point (the metrics of
-    a point that diverged are dropped: its lane may go on accumulating garbage)."""
-    acc, T = W.acc, W.tmp
+def batch_accumulate(
+    t: float, first: bool, ss_from: np.ndarray, acc: np.ndarray, E: np.ndarray, TAU: np.ndarray
+) -> None:  # fmt: skip
+    """``metrics.accumulate`` of the samples (t, E[b], TAU[b]) into acc[:, b] for every point,
+    without branches on the point (the metrics of a point that diverged are dropped: its lane
+    may go on accumulating garbage)."""
     B = np.uint64(acc.shape[1])
     if not first:  # every point has the same sample count
         for b in range(B):
-            e, tau = T[E1, b], T[TAU, b]
+            e, tau = E[b], TAU[b]
             ae = abs(e)
             h = t - acc[mt.T_PREV, b]
             ae0 = abs(acc[mt.E_PREV, b])
@@ -630,28 +633,63 @@ def batch_accumulate(t: float, first: bool, P: BatchParams, W: BatchWork) -> Non
             acc[mt.ENERGY, b] += 0.5 * h * (acc[mt.TAU_PREV, b] ** 2 + tau * tau)
             acc[mt.TV, b] += abs(tau - acc[mt.TAU_PREV, b])
     for b in range(B):
-        e, tau = T[E1, b], T[TAU, b]
+        e, tau = E[b], TAU[b]
         ae = abs(e)
         acc[mt.MAX_E, b] = max(acc[mt.MAX_E, b], ae)
         ss = acc[mt.MAX_SS, b]
-        acc[mt.MAX_SS, b] = max(ss, ae) if t >= P.ss_from[b] else ss
+        acc[mt.MAX_SS, b] = max(ss, ae) if t >= ss_from[b] else ss
         acc[mt.MAX_TAU, b] = max(acc[mt.MAX_TAU, b], abs(tau))
         acc[mt.T_PREV, b], acc[mt.E_PREV, b], acc[mt.TAU_PREV, b] = t, e, tau
         acc[mt.COUNT, b] += 1
 
 
-@jit_batch
-def batch_run(
-    Z: np.ndarray, k_start: int, k_stop: int, n_steps: int, dt: float, P: BatchParams,
-    W: BatchWork,
+@jit_inline
+def stop_lane(b, status: int, k: int, Z: np.ndarray, W) -> None:
+    """Lane b is done at step k with ``status``: keep its state (its lane goes on, unread)."""
+    W.active[b] = 0
+    W.status[b] = status
+    W.steps[b] = k
+    for i in range(Z.shape[0]):
+        W.kept[i, b] = Z[i, b]
+
+
+@jit_inline
+def batch_observe(t: float, k: int, Z: np.ndarray, Rs: np.ndarray, P: BatchParams, W) -> int:
+    """The metrics of stage 1 of step k (``loops.single_link.observe``: e1 = z[0] - r[0] and
+    the applied torque), then the scalar loop's error_beyond; returns how many lanes stopped."""
+    B = np.uint64(Z.shape[1])
+    for b in range(B):
+        W.tmp[E1, b] = Z[0, b] - Rs[0, b]
+    batch_accumulate(t, k == 0, P.ss_from, W.acc, W.tmp[E1], W.tmp[TAU])
+    stopped = 0
+    for b in range(B):
+        if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
+            stop_lane(b, ERROR_BOUND, k, Z, W)
+            stopped += 1
+    return stopped
+
+
+def _part(*args):
+    raise TypeError("the batched loop runs only as a plant family's loop (batch_loop)")
+
+
+# the names of the parts in _batch_steps; each family's loop has its own (``batch_loop``)
+references = rhs = observe = _part
+
+
+def _batch_steps(
+    Z: np.ndarray, k_start: int, k_stop: int, n_steps: int, dt: float, P, W,
 ) -> int:  # fmt: skip
     """Advance every point over steps k_start..k_stop-1; when k_stop is n_steps, also observe
     t_n (the final metrics sample of ``simulation.simulate``). W.H[k - k_start] holds the
     random signals of step k (with P.held). Returns how many points are still bounded.
 
-    Every stage, the first included, goes through the one call of ``batch_rhs`` below, and
-    the final sample is a last pass that stops after its first stage: each inlined copy of
-    the right-hand side is another type inference and optimisation at compile time."""
+    The family's parts: ``references(t, P, R, stages)`` fills W.R, ``rhs(t, t_step, hrow, Z,
+    Rs, P, W, dZ)`` is a stage, ``observe(t, k, Z, Rs, P, W)`` the metrics of its first stage
+    (returning how many lanes it stopped). Every stage, the first included, goes through the
+    one call of ``rhs`` below, and the final sample is a last pass that stops after its first
+    stage: each inlined copy of the right-hand side is another type inference and
+    optimisation at compile time."""
     nz, B = Z.shape[0], np.uint64(Z.shape[1])
     K0, Ks, zn, zs = W.K0, W.Ks, W.zn, W.zs
     n_active = 0
@@ -663,7 +701,7 @@ def batch_run(
             break
         t = k * dt
         final = k == n_steps
-        batch_references(t, P, W.R, not final)
+        references(t, P, W.R, not final)
         for s in range(N_STAGES):
             if s == 0:
                 arg, out, Rs, ts = Z, K0, W.R[0], t
@@ -675,20 +713,10 @@ def batch_run(
                         zn[i, b] += h_b * prev[i, b]
                         zs[i, b] = Z[i, b] + h_a * prev[i, b]
                 arg, out, Rs, ts = zs, Ks, W.R[1] if s < 3 else W.R[2], t + RK4_C[s] * dt
-            batch_rhs(ts, t, k - k_start, arg, Rs, P, W, out)
+            rhs(ts, t, k - k_start, arg, Rs, P, W, out)
             if s > 0:
                 continue
-            for b in range(B):  # the metrics' e1 (loops.single_link.observe: z[0] - r[0])
-                W.tmp[E1, b] = Z[0, b] - Rs[0, b]
-            batch_accumulate(t, k == 0, P, W)
-            for b in range(B):  # the scalar loop's error_beyond after observing step k
-                if W.active[b] != 0 and not W.acc[mt.MAX_E, b] <= P.error_bound[b]:
-                    W.active[b] = 0
-                    W.status[b] = ERROR_BOUND
-                    W.steps[b] = k
-                    n_active -= 1
-                    for i in range(nz):
-                        W.kept[i, b] = Z[i, b]
+            n_active -= observe(t, k, Z, Rs, P, W)
             if final:
                 break
             for i in range(nz):
@@ -707,12 +735,8 @@ def batch_run(
                 bad[b] += 0.0 if abs(z) <= P.bound[b] else 1.0  # also catches NaN
         for b in range(B):
             if bad[b] > 0.0 and W.active[b] != 0:  # diverged at this step: keep its state
-                W.active[b] = 0
-                W.status[b] = DIVERGED
-                W.steps[b] = k + 1
+                stop_lane(b, DIVERGED, k + 1, Z, W)
                 n_active -= 1
-                for i in range(nz):
-                    W.kept[i, b] = Z[i, b]
     if k_stop < n_steps:
         return n_active
     for b in range(B):
@@ -724,6 +748,18 @@ def batch_run(
     return n_active
 
 
+def batch_loop(references: Any, rhs: Any, observe: Any) -> Any:
+    """The batched loop compiled with a family's parts: ``_batch_steps`` with them as its
+    globals (as ``loops.rk4.loop`` makes the scalar loop of each plant family)."""
+    names = dict(_batch_steps.__globals__, references=references, rhs=rhs, observe=observe)
+    fn = types.FunctionType(_batch_steps.__code__, names, "batch_run")
+    fn.__qualname__, fn.__doc__ = "batch_run", _batch_steps.__doc__
+    return jit_batch(fn)
+
+
+batch_run = batch_loop(batch_references, batch_rhs, batch_observe)  # the single link's
+
+
 # BatchParams fields shared by every point (the rest have the points as their last axis)
 SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term_kind",
                     "dist_ch", "dist_kind", "saturated", "law", "held", "mn_pe", "mn_ref",
@@ -732,20 +768,25 @@ SHARED = frozenset({"shared_ref", "net_kind", "order", "nb", "term_which", "term
 CARRIED = ("active", "status", "steps", "acc", "kept")
 
 
-def compact(Z: np.ndarray, P: BatchParams, W: BatchWork, keep: np.ndarray):
+def compact(Z: np.ndarray, P: Any, W: Any, keep: np.ndarray, shared=SHARED, work=None):
     """(Z, P, W) of the lanes ``keep`` only (a lane's arithmetic does not depend on its
-    neighbours, so its bits do not change)."""
+    neighbours, so its bits do not change). ``shared``: the fields of P that every point
+    shares; ``work(B)``: new work arrays of the family for B lanes (default: the single
+    link's)."""
     B = Z.shape[1]
 
     def take(name: str, a):
-        if name in SHARED:
+        if name in shared:
             return a
         if not (isinstance(a, np.ndarray) and a.shape[-1] == B):
-            raise AssertionError(f"BatchParams.{name} is neither shared nor per point")
+            raise AssertionError(f"{type(P).__name__}.{name} is neither shared nor per point")
         return np.ascontiguousarray(a[..., keep])
 
-    P2 = BatchParams(*(take(n, getattr(P, n)) for n in BatchParams._fields))
-    W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size, W.H.shape[0])
+    P2 = type(P)(*(take(n, getattr(P, n)) for n in type(P)._fields))
+    if work is None:
+        W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size, W.H.shape[0])
+    else:
+        W2 = work(keep.size)
     for name in CARRIED:
         getattr(W2, name)[...] = getattr(W, name)[..., keep]
     return np.ascontiguousarray(Z[:, keep]), P2, W2

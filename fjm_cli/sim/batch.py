@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from fjm_cli.controllers.chain import NeuralChainCtl
 from fjm_cli.controllers.model_neural import PREDICTION_ERROR, REFERENCE_INPUTS, ModelNeuralCtl
 from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
@@ -15,11 +16,13 @@ from fjm_cli.io.config import (
     ModelNeuralController,
     MultisineReference,
     NeuralController,
+    NoController,
     PDController,
     PlantConfig,
     SineReference,
 )
 from fjm_cli.loops import batched as bl
+from fjm_cli.loops import batched_chain as bc
 from fjm_cli.loops.batched import (
     MODEL_NEURAL,
     NEURAL,
@@ -29,7 +32,9 @@ from fjm_cli.loops.batched import (
     compact,
     new_work,
 )
-from fjm_cli.sim.simulation import REASONS, build, simulate
+from fjm_cli.loops.batched_chain import ChainBatchParams
+from fjm_cli.plants.chain import LINK_FIELDS
+from fjm_cli.sim.simulation import REASONS, build, build_chain, chain_metrics, simulate
 from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
 
 # points per unit of work, a sweep's default. 64 lanes ran a 1000-point paper-CNN sweep 1.45x,
@@ -47,7 +52,7 @@ COMPACT_EVERY = 4096
 # only if every field it sets (every leaf that differs from the defaults of its kinds) is one
 # of these; anything else, including fields added to the experiment file later, runs scalar.
 BATCH_READS = (
-    "name", "description", "reported", "plant.kind", "plant.link_inertia",
+    "name", "description", "reported", "plant.kind", "plant.links", "plant.link_inertia",
     "plant.motor_inertia", "plant.mass", "plant.com_distance", "plant.gravity",
     "plant.stiffness", "plant.initial_state", "reference", "controller.kind",
     "controller.gains", "controller.kp", "controller.kd", "controller.approximator",
@@ -83,8 +88,8 @@ def _defaults(exp: Experiment) -> dict[str, Any]:
     from fjm_cli.io.config import validate
 
     d = exp.to_dict()
-    kinds = {
-        "plant": {"kind": d["plant"]["kind"]},
+    kinds = {  # a chain's plant section whole: its links have no defaults
+        "plant": d["plant"] if d["plant"]["kind"] == "chain" else {"kind": d["plant"]["kind"]},
         "controller": {"kind": d["controller"]["kind"]},
     }
     # (not the reference's kind: the batched loop reads the whole section, and a multisine
@@ -108,13 +113,13 @@ def batch_key(exp: Experiment) -> tuple | None:
     from fjm_cli.io import kinds
 
     c = exp.controller
+    if exp.is_chain:
+        return _chain_key(exp)
     if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
     assert isinstance(c, NeuralController | PDController | ModelNeuralController)
-    default = _defaults(exp)
-    for path, value in _leaves(exp.to_dict()).items():
-        if not _read_by_batch(path) and (path not in default or default[path] != value):
-            return None
+    if not _set_leaves_read(exp):
+        return None
     unc = exp.uncertainty
     r = exp.reference
     if not isinstance(r, SineReference | MultisineReference):
@@ -136,6 +141,42 @@ def batch_key(exp: Experiment) -> tuple | None:
     torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
     saturated = bool(unc.actuator and unc.actuator.max_torque)
     return (*size, s.dt, s.n_steps, terms, varying, torques, saturated, has_held_signals(exp))
+
+
+def _set_leaves_read(exp: Experiment) -> bool:
+    """Whether every field ``exp`` sets is one the batched loop reads (``BATCH_READS``)."""
+    default = _defaults(exp)
+    return all(
+        _read_by_batch(path) or (path in default and default[path] == value)
+        for path, value in _leaves(exp.to_dict()).items()
+    )
+
+
+def _chain_key(exp: Experiment) -> tuple | None:
+    """``batch_key`` of a chain (``loops.batched_chain``): no control or the paper's
+    controller per joint, sine references, deterministic torques and a torque limit."""
+    c = exp.controller
+    if not isinstance(c, NeuralController | NoController) or not _set_leaves_read(exp):
+        return None
+    if isinstance(c, NeuralController) and c.adaptation.frozen:
+        return None
+    unc = exp.uncertainty
+    refs = exp.references()
+    if not all(isinstance(r, SineReference | MultisineReference) for r in refs):
+        return None
+    if param_terms(unc.parameters, LINK_FIELDS).shape[0] or has_held_signals(exp):
+        return None  # time-varying links (coefficients per stage) and random signals: scalar
+    if unc.actuator is not None and unc.actuator.max_rate is not None:
+        return None
+    if isinstance(c, NeuralController):
+        a = c.approximator
+        size: tuple = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+    else:
+        size = ("none",)
+    terms = tuple(1 if isinstance(r, SineReference) else len(r.terms) for r in refs)
+    torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
+    s = exp.simulation
+    return ("chain", exp.n_joints, *size, s.dt, s.n_steps, terms, torques)
 
 
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
@@ -203,7 +244,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         np.ascontiguousarray(rot[:, 1]),
         col(lambda e, lp: e.simulation.steady_state_from),
         col(lambda e, lp: e.simulation.divergence_bound),
-        col(lambda e, lp: np.inf if e.simulation.error_bound is None else e.simulation.error_bound),
+        col(lambda e, lp: _error_bound(e)),
         shared_ref,
         0 if pd else int(c0.net_kind),
         0 if pd else int(c0.order),
@@ -252,40 +293,128 @@ def ap_rot(terms: np.ndarray, dt: float) -> np.ndarray:
     return half_step_rotations(terms, dt)
 
 
+def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]:
+    """The chain batch's parameters and its initial state Z0 (nz, B), from the scalar
+    builder (``simulation.build_chain``)."""
+    loops = [build_chain(e, held=False) for e in exps]
+    dt = exps[0].simulation.dt
+    B = len(exps)
+
+    def stack(f) -> np.ndarray:
+        return np.ascontiguousarray(np.stack([np.asarray(f(e, lp)) for e, lp in
+                                              zip(exps, loops, strict=True)], axis=-1))  # fmt: skip
+
+    c0 = loops[0].ctrl
+    neural = isinstance(c0, NeuralChainCtl)
+
+    def ctl(f) -> np.ndarray:  # the paper's law's parameter per point (zeros without control)
+        return stack(lambda e, lp: float(f(lp.ctrl.base))) if neural else np.zeros(B)
+
+    def adapt(name: str) -> np.ndarray:
+        return ctl(lambda c: getattr(c.adapt, name))
+
+    terms = stack(lambda e, lp: lp.ref_terms[:, :3])  # (m, 3, B): a, w, phase
+    rot = stack(lambda e, lp: lp.model(dt).rot)  # (m, 2, B)
+    shared_ref = all(
+        np.array_equal(lp.ref_terms, loops[0].ref_terms)
+        and np.array_equal(lp.ref_offset, loops[0].ref_offset)
+        for lp in loops
+    )
+    nb = int(c0.base.nb) if neural else 0
+    P = ChainBatchParams(
+        stack(lambda e, lp: lp.plant.links),
+        stack(lambda e, lp: lp.plant.gravity),
+        stack(lambda e, lp: lp.scratch.work.mu),
+        stack(lambda e, lp: lp.scratch.work.beta),
+        ctl(lambda c: c.gains.k1),
+        ctl(lambda c: c.gains.k2),
+        ctl(lambda c: c.gains.k3),
+        ctl(lambda c: c.gains.k4),
+        adapt("gamma1"),
+        adapt("gamma2"),
+        adapt("gamma3"),
+        adapt("leakage"),
+        adapt("eta"),
+        adapt("alpha_min"),
+        adapt("floor_rate"),
+        NEURAL if neural else bc.NONE,
+        int(c0.base.net_kind) if neural else 0,
+        int(c0.base.order) if neural else 0,
+        nb,
+        stack(lambda e, lp: lp.ctrl.base.centers) if neural else np.zeros((0, 4, B)),
+        ctl(lambda c: c.width),
+        np.ascontiguousarray(terms[:, 0]),
+        np.ascontiguousarray(terms[:, 1]),
+        np.ascontiguousarray(terms[:, 2]),
+        np.ascontiguousarray(rot[:, 0]),
+        np.ascontiguousarray(rot[:, 1]),
+        np.ascontiguousarray(loops[0].ref_start, dtype=np.int64),
+        stack(lambda e, lp: lp.ref_offset),
+        shared_ref,
+        np.ascontiguousarray(loops[0].torque_joint, dtype=np.int64),
+        np.ascontiguousarray(loops[0].torque_terms[:, 0], dtype=np.int64),
+        np.ascontiguousarray(loops[0].torque_terms[:, 1], dtype=np.int64),
+        stack(lambda e, lp: lp.torque_terms[:, 2:]),
+        stack(lambda e, lp: lp.max_torque),
+        stack(lambda e, lp: e.simulation.steady_state_from),
+        stack(lambda e, lp: e.simulation.divergence_bound),
+        stack(lambda e, lp: _error_bound(e)),
+    )  # fmt: skip
+    return P, stack(lambda e, lp: lp.z0)
+
+
+def _error_bound(e: Experiment) -> float:
+    return np.inf if e.simulation.error_bound is None else e.simulation.error_bound
+
+
 def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
-    P, Z = _params(exps)
-    B = len(exps)
     s = exps[0].simulation
+    B = len(exps)
+    if exps[0].is_chain:
+        P, Z = _chain_params(exps)
+        n, nz, nb = exps[0].n_joints, Z.shape[0], P.nb
+
+        def work(lanes: int) -> Any:
+            return bc.new_chain_work(n, nz, nb, lanes)
+
+        W, run, shared, finish = work(B), bc.chain_batch_run, bc.SHARED, chain_metrics
+        held = False
+    else:
+        P, Z = _params(exps)
+        W = new_work(Z.shape[0], P.nb, B, min(s.n_steps, COMPACT_EVERY) + 1 if P.held else 0)
+        run, shared, work, finish = batch_run, bl.SHARED, None, mt.finalize
+        held = P.held
     # each point's own random signals, drawn chunk by chunk as its scalar run draws them
-    streams = [HeldStream(e) for e in exps] if P.held else []
-    W = new_work(Z.shape[0], P.nb, B, min(s.n_steps, COMPACT_EVERY) + 1 if P.held else 0)
+    streams = [HeldStream(e) for e in exps] if held else []
     lanes = np.arange(B)  # the point of each lane
     out: list[dict[str, Any] | None] = [None] * B
     k = 0
     while k < s.n_steps:
         stop = min(s.n_steps, k + COMPACT_EVERY)
         last = stop if stop < s.n_steps else stop + 1  # (+ the final sample's row)
-        for b, point in enumerate(lanes if P.held else ()):
+        for b, point in enumerate(lanes if held else ()):
             W.H[: last - k, :, b] = streams[point].rows(k, last - 1)
-        live = batch_run(Z, k, stop, s.n_steps, s.dt, P, W)
+        live = run(Z, k, stop, s.n_steps, s.dt, P, W)
         k = stop
         if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
             done = np.flatnonzero(W.active == 0)
             for b in done:
-                out[lanes[b]] = _metrics(W, b, s)
+                out[lanes[b]] = _metrics(W, b, s, finish)
             keep = np.flatnonzero(W.active != 0)
-            Z, P, W = compact(Z, P, W, keep)
+            Z, P, W = compact(Z, P, W, keep, shared, work)
             lanes = lanes[keep]
         if live == 0:
             break
     for b, point in enumerate(lanes):
-        out[point] = _metrics(W, b, s)
+        out[point] = _metrics(W, b, s, finish)
     return out  # type: ignore[return-value]
 
 
-def _metrics(W: Any, b: int, s: Any) -> dict[str, Any]:
-    """The metrics.json content of lane b (``simulation.simulate``'s, the same keys)."""
+def _metrics(W: Any, b: int, s: Any, finish: Any = mt.finalize) -> dict[str, Any]:
+    """The metrics.json content of lane b (``simulation.simulate``'s, the same keys);
+    ``finish``: the accumulator's metrics (``metrics.finalize``, or ``chain_metrics`` of one
+    accumulator per joint)."""
     if W.status[b] in REASONS:
         t_end = round(int(W.steps[b]) * s.dt, 12)
         m = {"status": "diverged", "t_end": t_end, "diverged_at": t_end,
@@ -294,7 +423,7 @@ def _metrics(W: Any, b: int, s: Any) -> dict[str, Any]:
         return m
     m = {"status": "ok", "t_end": round(s.n_steps * s.dt, 12), "diverged_at": None,
          "reason": None}  # fmt: skip
-    m.update(mt.finalize(W.acc[:, b].copy()))
+    m.update(finish(W.acc[..., b].copy()))
     return m
 
 

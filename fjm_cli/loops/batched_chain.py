@@ -1,0 +1,333 @@
+"""Many sweep points of the n-link chain in one loop: no control or the paper's controller per
+joint (``controllers.chain.NeuralChainCtl``), vectorised across points.
+
+The chain's family of the batched loop (``loops.batched.batch_loop``): the same RK4 skeleton,
+lane bookkeeping and compaction as the single link, with the chain's parts below. A batch holds
+B experiments with the same number of links, controller kind and network size, dt and number of
+steps, sine terms per joint and kinds of disturbance torques; every link parameter, gain,
+reference and bound may differ. The state is Z[i, b] with the layout of ``loops.chain``
+(joint i's q, q', theta, theta' at rows 4i..4i+3, then each joint's W1, W2, W3, alpha_hat).
+
+Every operation of ``loops.chain.chain_loop_rhs`` (``chain_measure``, the controller, the
+saturation, ``plants.chain.chain_rhs`` with fixed parameters) is written as a loop over the
+points b in the same order of floating-point operations, so that each point's result equals its
+scalar run to the last bit (``tests/test_batch.py``). The paper's law per joint is the single
+link's batched law (``loops.batched.batch_neural``) on the joint's measured state and its own
+network states. The chain's sines and cosines have loops of their own (libm calls), so that the
+arithmetic around them vectorises. Time-varying link parameters, noise, random torques, friction
+and a rate limit run scalar (``sim.batch.batch_key`` refuses them).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from fjm_cli.core import metrics as mt
+from fjm_cli.core.jit import jit_inline
+from fjm_cli.loops.batched import (
+    E1,
+    N_TMP,
+    NEURAL,
+    OK,
+    TAU,
+    batch_accumulate,
+    batch_loop,
+    batch_neural,
+    stop_lane,
+)
+from fjm_cli.loops.rk4 import ERROR_BOUND
+from fjm_cli.plants import chain as ch
+from fjm_cli.plants.uncertainty import STEP
+
+NONE = 3  # ChainBatchParams.law: tau = 0 (``controllers.chain.NoChainCtl``); else NEURAL
+
+
+class ChainBatchParams(NamedTuple):
+    """Per-point parameters, the points as the last axis unless said otherwise. The
+    controller's fields have the names that ``loops.batched.batch_neural`` reads."""
+
+    links: np.ndarray  # (6, n, B) the link parameters, rows of ``plants.chain.LINK_FIELDS``
+    gravity: np.ndarray
+    mu: np.ndarray  # (n, n, B) ``plants.chain.coefficients`` of the links
+    beta: np.ndarray  # (n, B)
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    gamma1: np.ndarray
+    gamma2: np.ndarray
+    gamma3: np.ndarray
+    leakage: np.ndarray
+    eta: np.ndarray
+    alpha_min: np.ndarray
+    floor_rate: np.ndarray
+    law: int  # NEURAL or NONE
+    net_kind: int
+    order: int
+    nb: int
+    centers: np.ndarray  # (nb, 4, B) RBF centres; (0, 4, B) for Chebyshev
+    width: np.ndarray  # (B,) RBF width
+    amp: np.ndarray  # (m, B) every joint's sine terms, joint i's at rows ref_start[i]..
+    freq: np.ndarray
+    phase: np.ndarray
+    rot_s: np.ndarray  # (m, B) sin(w dt / 2)
+    rot_c: np.ndarray  # (m, B) cos(w dt / 2)
+    ref_start: np.ndarray  # (n + 1,) int64, shared
+    offset: np.ndarray  # (n, B)
+    shared_ref: bool  # every point has the same references: evaluated once, for point 0
+    dist_joint: np.ndarray  # (r,) int64: the joint of each torque term
+    dist_ch: np.ndarray  # (r,) int64: its channel (0 link, 1 motor)
+    dist_kind: np.ndarray  # (r,) int64: SINE or STEP
+    dist_abc: np.ndarray  # (r, 3, B) its a, b, c per point [N m]
+    max_torque: np.ndarray  # (n, B) [N m] (inf: no limit)
+    ss_from: np.ndarray
+    bound: np.ndarray
+    error_bound: np.ndarray  # (B,) [rad] bound of every joint's |e1| (inf: none)
+
+
+class ChainBatchWork(NamedTuple):
+    """Scratch of the chain's batched loop; the fields up to ``kept`` are those the loop
+    skeleton and ``batched.compact`` read."""
+
+    K0: np.ndarray  # (nz, B)
+    Ks: np.ndarray
+    zn: np.ndarray
+    zs: np.ndarray
+    R: np.ndarray  # (3, n, 5, B) every joint's reference at t, t + dt/2, t + dt
+    phi: np.ndarray  # (nb, B) a joint's basis
+    tmp: np.ndarray  # (N_TMP, B) a joint's law (``batched`` rows)
+    active: np.ndarray  # (B,) 1 while the point is advanced
+    status: np.ndarray  # (B,) int64
+    steps: np.ndarray  # (B,) int64
+    acc: np.ndarray  # (n, N_ACC, B) each joint's metrics
+    bad: np.ndarray  # (B,)
+    kept: np.ndarray  # (nz, B)
+    xm: np.ndarray  # (4n, B) the measured state
+    xj: np.ndarray  # (4, B) one joint's
+    tau: np.ndarray  # (n, B) the applied torques
+    d_link: np.ndarray  # (n, B) the torques besides springs, gravity and motors
+    d_motor: np.ndarray
+    M: np.ndarray  # (n, n, B) M(q), then its L D L' factors
+    h: np.ndarray  # (n, B) C q' + g, then the right-hand side, then q''
+    ph: np.ndarray  # (n, B) absolute angles
+    dph: np.ndarray  # (n, B) absolute rates
+    sn: np.ndarray  # (n, B) sin of the absolute angles
+    sd: np.ndarray  # (n, n, B) sin and cos of their differences (j < k)
+    cd: np.ndarray
+
+
+# ChainBatchParams fields shared by every point
+SHARED = frozenset({"law", "net_kind", "order", "nb", "ref_start", "shared_ref", "dist_joint",
+                    "dist_ch", "dist_kind"})  # fmt: skip
+
+
+@jit_inline
+def chain_batch_references(t: float, P: ChainBatchParams, R: np.ndarray, stages: bool) -> None:
+    """R[s, i, d, b]: ``loops.chain.stage_references`` (sine terms) per point (``stages``),
+    else R[0] only (the same first stage)."""
+    B = np.uint64(1 if P.shared_ref else R.shape[3])
+    n = R.shape[1]
+    for i in range(n):
+        for s in range(3):
+            for b in range(B):
+                R[s, i, 0, b] = P.offset[i, b]
+                for d in range(1, 5):
+                    R[s, i, d, b] = 0.0
+        for r in range(P.ref_start[i], P.ref_start[i + 1]):
+            for b in range(B):  # reference.reference_stages and _add_sine
+                a, w, ph = P.amp[r, b], P.freq[r, b], P.phase[r, b]
+                s0, c0 = np.sin(w * t + ph), np.cos(w * t + ph)
+                sr, cr = P.rot_s[r, b], P.rot_c[r, b]
+                s1, c1 = s0 * cr + c0 * sr, c0 * cr - s0 * sr
+                s2, c2 = s1 * cr + c1 * sr, c1 * cr - s1 * sr
+                w2 = w * w
+                for s, sn, cs in ((0, s0, c0), (1, s1, c1), (2, s2, c2)):
+                    if s > 0 and not stages:
+                        break
+                    R[s, i, 0, b] = R[s, i, 0, b] + a * sn
+                    R[s, i, 1, b] = R[s, i, 1, b] + a * w * cs
+                    R[s, i, 2, b] = R[s, i, 2, b] - a * w2 * sn
+                    R[s, i, 3, b] = R[s, i, 3, b] - a * w2 * w * cs
+                    R[s, i, 4, b] = R[s, i, 4, b] + a * w2 * w2 * sn
+    if P.shared_ref:  # the same numbers for every point
+        for s in range(3 if stages else 1):
+            for i in range(n):
+                for d in range(5):
+                    for b in range(np.uint64(1), np.uint64(R.shape[3])):
+                        R[s, i, d, b] = R[s, i, d, 0]
+
+
+@jit_inline
+def chain_batch_torques(t: float, t_step: float, P: ChainBatchParams, W: ChainBatchWork) -> None:
+    """W.d_link, W.d_motor: ``loops.chain.chain_measure``'s torques without held signals
+    (0.0, then each torque term of ``uncertainty._term`` in row order)."""
+    B = np.uint64(W.tau.shape[1])
+    for i in range(W.tau.shape[0]):
+        for b in range(B):
+            W.d_link[i, b] = 0.0
+            W.d_motor[i, b] = 0.0
+    for r in range(P.dist_kind.shape[0]):
+        out = W.d_link[P.dist_joint[r]] if P.dist_ch[r] == 0 else W.d_motor[P.dist_joint[r]]
+        if P.dist_kind[r] == STEP:
+            for b in range(B):
+                size = P.dist_abc[r, 1, b]
+                out[b] += size if t_step >= P.dist_abc[r, 0, b] else 0.0
+        else:
+            for b in range(B):
+                a, w, c = P.dist_abc[r, 0, b], P.dist_abc[r, 1, b], P.dist_abc[r, 2, b]
+                out[b] += a * np.sin(w * t + c)
+
+
+@jit_inline
+def chain_batch_plant(Z: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ) -> None:
+    """dZ[0:4n]: ``plants.chain.chain_rhs`` per point with fixed parameters (``varying``
+    False), under the applied torques W.tau and W.d_link, W.d_motor."""
+    B = np.uint64(Z.shape[1])
+    L, mu, beta = P.links, P.mu, P.beta
+    n = L.shape[1]
+    M, h, ph, dph = W.M, W.h, W.ph, W.dph
+    for b in range(B):  # absolute: phi = T q and phi' = T q', running sums from 0.0
+        ph[0, b] = 0.0 + Z[0, b]
+        dph[0, b] = 0.0 + Z[1, b]
+    for i in range(1, n):
+        for b in range(B):
+            ph[i, b] = ph[i - 1, b] + Z[4 * i, b]
+            dph[i, b] = dph[i - 1, b] + Z[4 * i + 1, b]
+    for j in range(n):  # mass_and_bias; its sines and cosines, each a loop of its own
+        for b in range(B):
+            W.sn[j, b] = np.sin(ph[j, b])
+        for k in range(j + 1, n):
+            for b in range(B):
+                d = ph[j, b] - ph[k, b]
+                W.cd[j, k, b] = np.cos(d)
+                W.sd[j, k, b] = np.sin(d)
+    for j in range(n):
+        for b in range(B):
+            M[j, j, b] = mu[j, j, b] + L[ch.INERTIA, j, b]
+            h[j, b] = P.gravity[b] * beta[j, b] * W.sn[j, b]
+    for j in range(n):
+        for k in range(j + 1, n):
+            for b in range(B):
+                m, c, s = mu[j, k, b], W.cd[j, k, b], W.sd[j, k, b]
+                M[j, k, b] = m * c
+                M[k, j, b] = m * c
+                h[j, b] += m * s * dph[k, b] * dph[k, b]
+                h[k, b] -= m * s * dph[j, b] * dph[j, b]
+    for j in range(n - 2, -1, -1):  # _suffix_sums
+        for k in range(n):
+            for b in range(B):
+                M[j, k, b] += M[j + 1, k, b]
+    for j in range(n):
+        for k in range(n - 2, -1, -1):
+            for b in range(B):
+                M[j, k, b] += M[j, k + 1, b]
+    for j in range(n - 2, -1, -1):
+        for b in range(B):
+            h[j, b] += h[j + 1, b]
+    for i in range(n):
+        for b in range(B):
+            spring = L[ch.STIFFNESS, i, b] * (Z[4 * i, b] - Z[4 * i + 2, b])
+            h[i, b] = W.d_link[i, b] - h[i, b] - spring
+            dZ[4 * i, b] = Z[4 * i + 1, b]
+            dZ[4 * i + 2, b] = Z[4 * i + 3, b]
+            dZ[4 * i + 3, b] = (W.tau[i, b] + W.d_motor[i, b] + spring) / L[ch.MOTOR_INERTIA, i, b]
+    # ldl_solve: each running sum of the scalar code kept in place (the same roundings)
+    for j in range(n):
+        for k in range(j):
+            for b in range(B):
+                M[j, j, b] -= M[j, k, b] * M[j, k, b] * M[k, k, b]
+        for i in range(j + 1, n):
+            for k in range(j):
+                for b in range(B):
+                    M[i, j, b] -= M[i, k, b] * M[j, k, b] * M[k, k, b]
+            for b in range(B):
+                M[i, j, b] = M[i, j, b] / M[j, j, b]
+    for i in range(n):  # L y = b
+        for k in range(i):
+            for b in range(B):
+                h[i, b] -= M[i, k, b] * h[k, b]
+    for i in range(n - 1, -1, -1):  # D L' x = y
+        for b in range(B):
+            h[i, b] = h[i, b] / M[i, i, b]
+        for k in range(i + 1, n):
+            for b in range(B):
+                h[i, b] -= M[k, i, b] * h[k, b]
+    for i in range(n):
+        for b in range(B):
+            dZ[4 * i + 1, b] = h[i, b]
+
+
+@jit_inline
+def chain_batch_rhs(
+    t: float, t_step: float, hrow: int, Z: np.ndarray, Rs: np.ndarray, P: ChainBatchParams,
+    W: ChainBatchWork, dZ,
+) -> None:  # fmt: skip
+    """dZ = f(Z) at stage time t of the step that started at t_step, for every point
+    (``loops.chain.chain_loop_rhs`` without held signals or a rate limit); W.tau holds the
+    applied torques."""
+    B = np.uint64(Z.shape[1])
+    n = P.links.shape[1]
+    X = W.xm
+    for j in range(4 * n):  # chain_measure: xm = z
+        for b in range(B):
+            X[j, b] = Z[j, b]
+    chain_batch_torques(t, t_step, P, W)
+    T = W.tmp
+    size = 3 * P.nb + 1
+    for i in range(n):
+        if P.law == NEURAL:  # controllers.chain.neural_chain_control
+            for j in range(4):
+                for b in range(B):
+                    W.xj[j, b] = X[4 * i + j, b]
+            batch_neural(W.xj, Z, 4 * n + i * size, Rs[i], P, W, dZ)
+        else:
+            for b in range(B):
+                T[TAU, b] = 0.0
+        for b in range(B):  # chain_loop_rhs: the saturated command, always clipped
+            W.tau[i, b] = min(P.max_torque[i, b], max(-P.max_torque[i, b], T[TAU, b]))
+    chain_batch_plant(Z, P, W, dZ)
+
+
+@jit_inline
+def chain_batch_observe(
+    t: float, k: int, Z: np.ndarray, Rs: np.ndarray, P: ChainBatchParams, W: ChainBatchWork
+) -> int:  # fmt: skip
+    """``loops.chain.chain_observe``'s metrics per joint (e1 = z[4i] - r_i and the applied
+    torque), then ``metrics.error_beyond`` over the joints; returns how many lanes stopped."""
+    B = np.uint64(Z.shape[1])
+    n = P.links.shape[1]
+    for i in range(n):
+        for b in range(B):
+            W.tmp[E1, b] = Z[4 * i, b] - Rs[i, 0, b]
+        batch_accumulate(t, k == 0, P.ss_from, W.acc[i], W.tmp[E1], W.tau[i])
+    stopped = 0
+    for b in range(B):
+        if W.active[b] == 0:
+            continue
+        beyond = False
+        for i in range(n):
+            beyond |= not W.acc[i, mt.MAX_E, b] <= P.error_bound[b]
+        if beyond:
+            stop_lane(b, ERROR_BOUND, k, Z, W)
+            stopped += 1
+    return stopped
+
+
+chain_batch_run = batch_loop(chain_batch_references, chain_batch_rhs, chain_batch_observe)
+
+
+def new_chain_work(n: int, nz: int, nb: int, B: int) -> ChainBatchWork:
+    """The work arrays of a batch of B points of n links and nz states."""
+    acc = np.zeros((n, mt.N_ACC, B))
+    acc[:, mt.MAX_SS] = -1.0
+
+    def z(*shape: int) -> np.ndarray:
+        return np.zeros((*shape, B))
+
+    return ChainBatchWork(
+        z(nz), z(nz), z(nz), z(nz), z(3, n, 5), z(nb), z(N_TMP), np.ones(B, dtype=np.int64),
+        np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B), z(nz),
+        z(4 * n), z(4), z(n), z(n), z(n), z(n, n), z(n), z(n), z(n), z(n), z(n, n), z(n, n),
+    )  # fmt: skip
