@@ -1,8 +1,9 @@
 """Benchmark: sweep throughput on all cores against the single-process compiled loop.
 
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
-k1..k4 drawn in 1.5..2.0, all bounded), of the PD baseline (kp, kd drawn) and of the robust
-study's model-neural CNN (gains and sigma drawn) with a process pool (``BENCH_SWEEP_CASES``
+k1..k4 drawn in 1.5..2.0, all bounded), of the PD baseline (kp, kd drawn), of the robust
+study's model-neural CNN (gains and sigma drawn) and a quarter as many of the two-link chain
+with the paper's controller per joint (gains drawn) with a process pool (``BENCH_SWEEP_CASES``
 picks some of them by label), twice each in this run: one point per unit of work (--batch 1,
 the scalar loop) and in batches (the vectorised loop, fjm_cli.loops.batched). Reports
 points/s of both, their ratio, the ratio of the batched sweep to the scalar two-core limit
@@ -52,26 +53,34 @@ def simd_mix() -> dict[str, int]:
     return count
 
 
-# (label, experiment, the random space of its sweep)
+# (label, experiment, the random space of its sweep, --set overrides, share of the points)
 CASES = (
-    ("paper CNN", CONFIG, ["controller.gains.*=1.5..2.0"]),
+    ("paper CNN", CONFIG, ["controller.gains.*=1.5..2.0"], [], 1.0),
     ("PD", ROOT / "configs" / "baselines" / "pd.yaml",
-     ["controller.kp=5.0..40.0", "controller.kd=0.5..4.0"]),
+     ["controller.kp=5.0..40.0", "controller.kd=0.5..4.0"], [], 1.0),
     ("model-neural", ROOT / "configs" / "robust" / "cnn.yaml",
-     ["controller.gains.*=1.5..2.0", "controller.adaptation.sigma=0.1..0.4"]),
+     ["controller.gains.*=1.5..2.0", "controller.adaptation.sigma=0.1..0.4"], [], 1.0),
+    # the chain's runs take 4x the single link's: a quarter of the points. Leakage 0.2 keeps
+    # the paper's design on both joints bounded for 30 s (0.1 diverges at 23.2 s)
+    ("2-link chain CNN", ROOT / "configs" / "chain" / "2link-neural.yaml",
+     ["controller.gains.*=1.5..2.0"], ["controller.adaptation.leakage=0.2"], 0.25),
 )  # fmt: skip
 
 
-def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) -> dict:
+def sweep_case(
+    label: str, config: Path, space: list[str], sets: list[str], n: int, jobs: int
+) -> dict:
     """One case: the time of one scalar run in this process, then the sweep with --batch 1 and
     batched, and their ratios to each other and to the scalar two-core limit."""
+    from fjm_cli.io.config import apply_overrides, read_with_overlays
     from fjm_cli.sim.simulation import simulate
     from fjm_cli.studies.sweep import run_sweep
 
-    simulate(config, record=False)
+    one = apply_overrides(read_with_overlays(config, None), sets, str(config))
+    simulate(one, record=False)
     t0 = time.perf_counter()
     for _ in range(3):
-        simulate(config, record=False)
+        simulate(one, record=False)
     single = (time.perf_counter() - t0) / 3
     ideal = jobs / single
     print(f"{label}: one run, one process: {single:.3f} s -> ideal {ideal:.1f} points/s on "
@@ -81,7 +90,7 @@ def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) ->
         out = ROOT / "results" / "bench" / f"sweep-{label.replace(' ', '-').lower()}-{kind}"
         shutil.rmtree(out, ignore_errors=True)
         t0 = time.perf_counter()
-        _, prog = run_sweep(config, space, out, jobs=jobs, random=n, seed=1, batch=batch)
+        _, prog = run_sweep(config, space, out, sets, jobs=jobs, random=n, seed=1, batch=batch)
         walls[kind] = time.perf_counter() - t0
         rows[kind] = sorted((out / "results.csv").read_text().splitlines())
         rate = n / walls[kind]
@@ -109,14 +118,18 @@ def sweep_case(label: str, config: Path, space: list[str], n: int, jobs: int) ->
 def main() -> None:
     n = int(os.environ.get("BENCH_SWEEP_POINTS", "1000"))
     jobs = os.cpu_count() or 1
-    from fjm_cli.sim.warm import BATCH, compile_kind
+    from fjm_cli.sim.warm import BATCHES, compile_kind
 
-    # the batched loop compiled (or loaded) first: the pool's workers then load it, and no
+    # the batched loops compiled (or loaded) first: the pool's workers then load them, and no
     # compile time enters the batched sweep's wall time
-    print(f"{BATCH}: ready in {compile_kind(BATCH)[1]:.1f} s")
+    for name in BATCHES:
+        print(f"{name}: ready in {compile_kind(name)[1]:.1f} s")
     only = os.environ.get("BENCH_SWEEP_CASES")  # e.g. "PD,model-neural"; default: every case
     picked = [c for c in CASES if only is None or c[0] in only.split(",")]
-    cases = {label: sweep_case(label, config, space, n, jobs) for label, config, space in picked}
+    cases = {
+        label: sweep_case(label, config, space, sets, max(2, round(share * n)), jobs)
+        for label, config, space, sets, share in picked
+    }
     mix = simd_mix()
     print(
         f"batched loop machine code: {mix['packed']} packed and {mix['scalar']} scalar double "

@@ -299,6 +299,79 @@ def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, he
     assert sum(m["status"] == "diverged" for m in got) >= 9
 
 
+def chain_varied(
+    n: int, seed: int, links: int = 2, control: str = "neural", refs: bool = False,
+    torques: bool = False,
+) -> list:  # fmt: skip
+    """n chain experiments of one structure (``configs/chain/2link-*``'s links, ``links`` of
+    them) with the links, gains, leakage, bounds and torque limits drawn per point; a quarter
+    has a small divergence bound and a quarter a tracking-error bound, so some points stop."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        link = {"mass": float(rng.uniform(0.7, 1.3)), "length": 1.0,
+                "com_distance": float(rng.uniform(0.5, 1.0)), "inertia": 0.01,
+                "stiffness": float(rng.uniform(70.0, 130.0)), "motor_inertia": 0.5}  # fmt: skip
+        e: dict = {
+            "name": f"c{i}",
+            "plant": {"kind": "chain", "links": [dict(link) for _ in range(links)]},
+            "reference": [{"kind": "sine", "amplitude": 0.2, "frequency": 1.0 + 0.5 * j}
+                          for j in range(links)],
+            "simulation": {"dt": 1e-4, "duration": 1.0, "steady_state_from": 0.5},
+            "uncertainty": {"actuator": {"max_torque": [float(rng.uniform(5.0, 40.0))] * links}},
+        }  # fmt: skip
+        e["plant"]["links"][0]["initial_state"] = [float(rng.uniform(-0.05, 0.05)), 0, 0, 0]
+        if control == "neural":
+            e["controller"] = {
+                "kind": "neural",
+                "gains": {f"k{j}": float(rng.uniform(1.0, 3.0)) for j in (1, 2, 3, 4)},
+                "approximator": {"kind": "chebyshev", "order": 3},
+                "adaptation": {"gamma": [250.0] * 3, "leakage": float(rng.uniform(0.05, 0.3)),
+                               "eta": 150.0, "alpha_init": 500.0, "alpha_min": 1.0},
+            }  # fmt: skip
+            if refs:  # an RBF network and references that differ per point
+                e["controller"]["approximator"] = {
+                    "kind": "rbf",
+                    "nodes": 3,
+                    "width": float(rng.uniform(1.0, 2.0)),
+                }
+        else:
+            e["controller"] = {"kind": "none"}
+        if refs:
+            e["reference"][-1] = {
+                "kind": "multisine", "offset": float(rng.uniform(-0.1, 0.1)),
+                "terms": [{"amplitude": float(rng.uniform(0.05, 0.2)), "frequency": 1.0},
+                          {"amplitude": 0.05, "frequency": 3.0, "phase": 0.3}],
+            }  # fmt: skip
+        if torques:  # deterministic torques on both channels, drawn per point
+            e["uncertainty"]["disturbances"] = {
+                "link": {"sines": [{"amplitude": float(rng.uniform(0.0, 2.0)), "frequency": 2.0}]},
+                "motor": {"steps": [{"time": float(rng.uniform(0.1, 0.9)),
+                                     "value": float(rng.uniform(-1.0, 1.0))}]},
+            }  # fmt: skip
+        if i % 4 == 1:
+            e["simulation"]["divergence_bound"] = float(rng.uniform(0.15, 0.3))
+        if i % 4 == 2:
+            e["simulation"]["error_bound"] = float(rng.uniform(0.02, 0.2))
+        out.append(validate(e))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("links", "control", "refs", "torques"),
+    [(2, "neural", False, False), (2, "none", False, True), (2, "neural", True, True),
+     (3, "neural", False, True), (3, "none", True, False)],
+    ids=["2link-cnn", "2link-none-torques", "2link-rbf-refs-torques", "3link-cnn-torques",
+         "3link-none-refs"],
+)  # fmt: skip
+def test_chain_points_are_their_scalar_runs_to_the_last_bit(links, control, refs, torques):
+    """The chain's batched loop (loops.batched_chain): every metric of every joint, the worst
+    joint's and ``per_joint``, and every stop, equal to the scalar chain loop's."""
+    got = batched_as_scalar(chain_varied(12, 4 + links, links, control, refs, torques), "chain")
+    assert all(len(m["per_joint"]["itae"]) == links for m in got if m["status"] == "ok")
+    assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
+
+
 def test_without_noalias_the_same_bits():
     """The batched loop compiled without the private noalias flag (the fallback) agrees."""
     from numba import njit
@@ -358,15 +431,9 @@ def test_sweep_rows_are_the_same_batched_or_not(tmp_path):
     assert ",diverged," in rows[4] and ",error," in rows[4] and ",ok," in rows[4]
 
 
-def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, monkeypatch):
-    """Through the CLI: ``--batch 80`` runs 80 points as one batch of 80 lanes (a unit had been
-    cut into batches of 16), ``--batch 200`` as MAX_LANES and the rest (memory stays bounded
-    whatever the option says), with the same rows; the default unit is up to MAX_BATCH
-    points, at least two units per job."""
-    import yaml
-
-    from fjm_cli.studies.sweep import batch_size
-
+@pytest.fixture
+def lane_counts(monkeypatch) -> list[int]:
+    """The number of lanes of every batched loop run from now on (``batch.run_batch``)."""
     lanes: list[int] = []
     real = batch.run_batch
 
@@ -375,6 +442,44 @@ def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, monkeypatch):
         return real(exps)
 
     monkeypatch.setattr(batch, "run_batch", counting)
+    return lanes
+
+
+def test_chain_sweep_rows_are_the_same_batched_or_not(tmp_path, lane_counts):
+    """Through the CLI: a two-link sweep (``configs/chain/2link-neural.yaml``) whose points
+    run in the chain's batched loop, with points that cross the error bound and one whose
+    link parameter fails validation, gives the rows of ``--batch 1``."""
+    from pathlib import Path
+
+    lanes = lane_counts
+    src = Path(__file__).resolve().parents[1] / "configs" / "chain" / "2link-neural.yaml"
+    rows = {}
+    for b in (1, 8):
+        out = tmp_path / f"b{b}"
+        r = CliRunner().invoke(
+            app,
+            ["sweep", str(src), "--param", "controller.gains.*=0.5:3.0:4",
+             "--param", "plant.links.1.mass=1.0,2.0,-1.0", "--set", "simulation.duration=0.5",
+             "--set", "simulation.steady_state_from=0.2", "--set", "simulation.error_bound=0.125",
+             "--batch", str(b), "--jobs", "1", "--out", str(out), "-q", "--no-plots"],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+        rows[b] = (out / "results.csv").read_text()
+    assert rows[1] == rows[8]
+    assert ",diverged," in rows[8] and ",error," in rows[8] and ",ok," in rows[8]
+    assert lanes and max(lanes) > 1  # the batched sweep did batch
+
+
+def test_a_unit_of_work_is_one_batch_of_all_its_points(tmp_path, lane_counts):
+    """Through the CLI: ``--batch 80`` runs 80 points as one batch of 80 lanes (a unit had been
+    cut into batches of 16), ``--batch 200`` as MAX_LANES and the rest (memory stays bounded
+    whatever the option says), with the same rows; the default unit is up to MAX_BATCH
+    points, at least two units per job."""
+    import yaml
+
+    from fjm_cli.studies.sweep import batch_size
+
+    lanes = lane_counts
     src = tmp_path / "cnn.yaml"
     src.write_text(yaml.safe_dump(short(PAPER_CNN, 0.05, steady_state_from=0.01)))
     rows = []

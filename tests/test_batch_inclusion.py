@@ -54,8 +54,70 @@ def model_neural_fields(draw) -> dict:
 
 
 @st.composite
+def chain_experiments(draw) -> dict:
+    """A short two-link chain with a random selection of fields set: no control and the
+    paper's controller per joint are batched (``loops.batched_chain``) unless a field they do
+    not read is set; the PD and model-neural run scalar."""
+    link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1,
+            "stiffness": 100.0, "motor_inertia": 0.5}  # fmt: skip
+    links = [dict(link), dict(link)]
+    if draw(st.booleans()):
+        links[1]["mass"] = draw(st.floats(0.5, 1.5))
+        links[0]["initial_state"] = [draw(small), 0.0, 0.0, 0.0]
+    exp: dict = {
+        "plant": {"kind": "chain", "links": links},
+        "simulation": {"dt": 1e-3, "duration": 0.3, "steady_state_from": 0.1},
+    }
+    if draw(st.booleans()):
+        exp["reference"] = [
+            {"kind": "sine", "amplitude": 0.2, "frequency": 1.0},
+            draw(st.sampled_from([
+                {"kind": "sine", "amplitude": 0.1, "frequency": 2.0, "offset": 0.1},
+                {"kind": "multisine", "terms": [{"amplitude": 0.1, "frequency": 1.0},
+                                                {"amplitude": 0.05, "frequency": 3.0}]},
+            ])),
+        ]  # fmt: skip
+    kind = draw(st.sampled_from(["neural", "none", "pd", "model-neural"]))
+    c: dict = {"kind": kind}
+    if kind == "neural":
+        c["gains"] = {"k2": draw(pos)}
+        if draw(st.booleans()):
+            c["approximator"] = {"kind": "rbf", "nodes": 3}
+        if draw(st.integers(0, 4)) == 0:  # frozen weights run scalar
+            c["adaptation"] = {"frozen": True}
+    elif kind == "pd":
+        c["kp"] = 10.0
+    exp["controller"] = c
+    unc: dict = {}
+    pick = draw(st.sets(st.sampled_from(["drift", "disturbance", "actuator", "noise",
+                                         "per-link", "rate"]), max_size=2))  # fmt: skip
+    if "drift" in pick:
+        unc["parameters"] = {"mass": {"drift": {"amplitude": 0.2, "frequency": 2.0}}}
+    if "disturbance" in pick:
+        unc["disturbances"] = {"link": {"sines": [{"amplitude": 0.5, "frequency": 3.0}]},
+                               "motor": {"steps": [{"time": 0.1, "value": 0.2}]}}  # fmt: skip
+    if "actuator" in pick:
+        unc["actuator"] = {"max_torque": [draw(st.floats(5.0, 30.0)), 20.0]}
+    if "rate" in pick:
+        unc["actuator"] = {"max_torque": 20.0, "max_rate": 500.0}
+    if "noise" in pick:
+        unc["noise"] = {"std": [1e-4, 0.0, 1e-4, 0.0], "seed": 3}
+    if "per-link" in pick:
+        unc["links"] = [
+            {},
+            {"disturbances": {"link": {"sines": [{"amplitude": 0.3, "frequency": 1.0}]}}},
+        ]
+    if unc:
+        exp["uncertainty"] = unc
+    return exp
+
+
+@st.composite
 def experiments(draw) -> dict:
-    """A short experiment with a random selection of fields set, batchable or not."""
+    """A short experiment with a random selection of fields set, batchable or not; a quarter
+    of them two-link chains."""
+    if draw(st.integers(0, 3)) == 0:
+        return draw(chain_experiments())
     exp: dict = {"simulation": {"dt": 1e-3, "duration": 0.3, "steady_state_from": 0.1}}
     if draw(st.booleans()):
         exp["plant"] = {
@@ -126,11 +188,13 @@ def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1)
     folder = tmp_path_factory.mktemp("inclusion")
     src = folder / "e.yaml"
     src.write_text(yaml.safe_dump(exp))
-    pd = exp["controller"].get("kind") == "pd"
-    swept, scale = ("controller.kp", 10.0) if pd else ("controller.gains.k1", 1.0)
+    kind = exp["controller"].get("kind")
+    swept, scale = {"pd": ("controller.kp", 10.0), "none": ("plant.links.0.mass", 1.0)}.get(
+        kind, ("controller.gains.k1", 1.0)
+    )
     grid = f"{swept}=" + ",".join(repr(scale * v) for v in k1)
     event("batched loop" if batch_key(validate(exp)) is not None else "scalar loop only")
-    event(exp["controller"].get("kind", "neural"))
+    event(f"{exp.get('plant', {}).get('kind', 'single-link')} {kind or 'neural'}")
     for out, extra in (("batched", ["--batch", "4"]), ("scalar", ["--batch", "1"])):
         r = runner.invoke(
             app, ["sweep", str(src), "-p", grid, "--out", str(folder / out), "-j", "1", "-q",
@@ -170,5 +234,36 @@ def test_inclusion_decides_what_is_batched() -> None:
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
         {"controller": {"kind": "model-neural", "adaptation": {"frozen": True}}},
         {"controller": {"kind": "exact"}},
+    ):
+        assert batch_key(validate(unread)) is None, unread
+
+
+def test_inclusion_decides_what_is_batched_on_a_chain() -> None:
+    link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1, "stiffness": 100.0,
+            "motor_inertia": 0.5}  # fmt: skip
+
+    def chain(**fields) -> dict:
+        return {"plant": {"kind": "chain", "links": [link, link]}, **fields}
+
+    torques = {"link": {"sines": [{"amplitude": 0.5, "frequency": 3.0}]}}
+    for batched in (
+        chain(),
+        chain(controller={"kind": "none"}),
+        chain(controller={"approximator": {"kind": "rbf", "nodes": 3}}),
+        chain(uncertainty={"disturbances": torques, "actuator": {"max_torque": 10.0}}),
+    ):
+        key = batch_key(validate(batched))
+        assert key is not None and key[0] == "chain", batched
+    assert batch_key(validate(chain())) != batch_key(validate(chain(controller={"kind": "none"})))
+    drift = {"mass": {"drift": {"amplitude": 0.1, "frequency": 1.0}}}
+    for unread in (
+        chain(controller={"kind": "pd", "kp": 10.0}),
+        chain(controller={"kind": "model-neural"}),
+        chain(controller={"adaptation": {"frozen": True}}),
+        chain(uncertainty={"parameters": drift}),
+        chain(uncertainty={"noise": {"std": [1e-4, 0, 0, 0]}}),
+        chain(uncertainty={"links": [{}, {"disturbances": torques}]}),
+        chain(uncertainty={"actuator": {"max_rate": 5.0}}),
+        chain(uncertainty={"friction": {"link": {"viscous": 0.01}}}),
     ):
         assert batch_key(validate(unread)) is None, unread

@@ -14,7 +14,7 @@ def warm(
         list[str] | None,
         typer.Argument(
             help="Short names: neural, model-neural, exact, pd, none, chain-neural, chain-pd, "
-            "..., batched. All if none.",
+            "..., batched, batched-chain. All if none.",
             metavar="KIND",
         ),
     ] = None,

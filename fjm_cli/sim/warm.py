@@ -1,7 +1,7 @@
 """Compile every shipped kind into numba's cache, so that no first run waits for the compiler.
 
 ``python -m fjm_cli.sim.warm`` (``make install`` runs it) runs a few steps of one experiment per
-plant and controller kind, and a small batch of the batched loop, each in its own process
+plant and controller kind, and a small batch of each batched loop, each in its own process
 (two at a time). The cache is keyed on the core sources (``fjm_cli.core.jit``), so the compiled
 code is never stale: an edit of a core file compiles afresh at the next run. Prints the
 compile time of each kind.
@@ -41,6 +41,8 @@ def _kinds() -> dict[str, dict]:
 
 KINDS: dict[str, dict] = _kinds()
 BATCH = "batched loop (single link: neural, model-neural, pd)"
+CHAIN_BATCH = "batched chain loop (chain: none, neural)"
+BATCHES = {BATCH: "batched", CHAIN_BATCH: "batched-chain"}  # their short names
 
 
 SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
@@ -52,8 +54,8 @@ def _marker(name: str):
     from fjm_cli.io.config import validate
     from fjm_cli.sim import notice
 
-    if name == BATCH:
-        return _jit.cache_dir() / "compiled-batched"
+    if name in BATCHES:
+        return _jit.cache_dir() / f"compiled-{BATCHES[name]}"
     return notice._marker(validate({**KINDS[name], "simulation": SIM}))
 
 
@@ -63,11 +65,12 @@ def compile_kind(name: str) -> tuple[str, float]:
 
     notice.ENABLED = False  # fjm warm says what it compiles
     t0 = time.perf_counter()
-    if name == BATCH:
+    if name in BATCHES:
         from fjm_cli.io.config import validate
         from fjm_cli.sim.batch import run_batch
 
-        run_batch([validate({"name": f"p{i}", "simulation": SIM}) for i in range(2)])
+        chain = {"plant": {"kind": "chain", "links": [LINK, LINK]}} if name == CHAIN_BATCH else {}
+        run_batch([validate({"name": f"p{i}", "simulation": SIM, **chain}) for i in range(2)])
         with contextlib.suppress(OSError):  # only the next message depends on it
             _marker(name).touch()
     else:
@@ -79,16 +82,16 @@ def compile_kind(name: str) -> tuple[str, float]:
 
 def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
     """Compile (or load) every kind, ``jobs`` processes at a time; seconds per kind."""
-    names = names or [*KINDS, BATCH]
+    names = names or [*KINDS, *BATCHES]
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
         return dict(pool.map(compile_kind, names))
 
 
 def short_name(name: str) -> str:
-    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batch ->
-    ``batched``: the names ``fjm warm`` takes."""
-    if name == BATCH:
-        return "batched"
+    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batches ->
+    ``batched`` and ``batched-chain``: the names ``fjm warm`` takes."""
+    if name in BATCHES:
+        return BATCHES[name]
     plant, _, kind = name.partition(" ")
     return kind if plant == "single-link" else f"chain-{kind}"
 
@@ -96,7 +99,7 @@ def short_name(name: str) -> str:
 def select(wanted: list[str]) -> list[str]:
     """The kinds named by ``wanted`` (short names); all for none. A ValueError names an
     unknown one and lists the known."""
-    every = [*KINDS, BATCH]
+    every = [*KINDS, *BATCHES]
     if not wanted:
         return every
     by_short = {short_name(n): n for n in every}
@@ -111,7 +114,8 @@ def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
     from fjm_cli.core import jit as _jit
 
     jobs = min(jobs, os.cpu_count() or 1)
-    what = "every kind" if len(names) == len(KINDS) + 1 else ", ".join(map(short_name, names))
+    every = len(names) == len(KINDS) + len(BATCHES)
+    what = "every kind" if every else ", ".join(map(short_name, names))
     cached = {n for n in names if _marker(n).exists()}
     todo = len(names) - len(cached)
     if todo == 0:
