@@ -260,20 +260,32 @@ def test_model_neural_inertia_reaches_its_bounds_in_the_batch():
 
 
 @pytest.mark.parametrize(
-    ("held", "learning"), [(False, False), (True, False), (True, True)],
-    ids=["torques", "torques-noise-random", "learning-torques-noise-random"],
+    ("held", "learning", "chain"),
+    [(False, False, None), (True, False, None), (True, True, None), (True, False, "neural"),
+     (False, False, "pd")],
+    ids=["torques", "torques-noise-random", "learning-torques-noise-random",
+         "chain-cnn-noise-random", "chain-pd-varying-links"],
 )  # fmt: skip
-def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, held, learning):
+def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(
+    monkeypatch, held, learning, chain
+):
     """Once half the lanes have diverged the batch goes on with the others only
     (``loops.batched.compact``, checked every COMPACT_EVERY steps, here 500): every point
     still equals its scalar run (with held signals: each kept lane's stream goes on in
     order), and the batch did shrink. ``learning``: model-neural with the prediction-error
     law, the reference's inputs and the observer (its per-point constants and scratch go
-    through the compaction too)."""
+    through the compaction too); ``chain``: the chain's batched loop with that controller."""
     from fjm_cli.loops import batched
 
     exps = varied(12, 3, torques=True, held=held)
-    for i in range(12):
+    if chain:  # nine of twelve leave a divergence bound, at their times
+        exps = chain_varied(12, 6, 2, chain, torques=True, drift=chain == "pd", held=held)
+        for i in range(12):
+            d = exps[i].to_dict()
+            d["simulation"]["error_bound"] = None
+            d["simulation"]["divergence_bound"] = 0.13 + 0.01 * i if i < 9 else 1e6
+            exps[i] = validate(d)
+    for i in range(12 if not chain else 0):
         d = exps[i].to_dict()
         if learning:
             d["controller"] = {"kind": "model-neural", "network_inputs": "reference",
@@ -287,9 +299,9 @@ def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, he
         exps[i] = validate(d)
     sizes = []
 
-    def spy(Z, P, W, keep):
+    def spy(Z, P, W, keep, *family):
         sizes.append(keep.size)
-        return batched.compact(Z, P, W, keep)
+        return batched.compact(Z, P, W, keep, *family)
 
     monkeypatch.setattr(batch, "COMPACT_EVERY", 500)
     monkeypatch.setattr(batch, "compact", spy)
@@ -301,7 +313,7 @@ def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(monkeypatch, he
 
 def chain_varied(
     n: int, seed: int, links: int = 2, control: str = "neural", refs: bool = False,
-    torques: bool = False,
+    torques: bool = False, drift: bool = False, held: bool = False,
 ) -> list:  # fmt: skip
     """n chain experiments of one structure (``configs/chain/2link-*``'s links, ``links`` of
     them) with the links, gains, leakage, bounds and torque limits drawn per point; a quarter
@@ -335,6 +347,9 @@ def chain_varied(
                     "nodes": 3,
                     "width": float(rng.uniform(1.0, 2.0)),
                 }
+        elif control == "pd":
+            e["controller"] = {"kind": "pd", "kp": float(rng.uniform(50.0, 150.0)),
+                               "kd": float(rng.uniform(5.0, 30.0))}  # fmt: skip
         else:
             e["controller"] = {"kind": "none"}
         if refs:
@@ -349,6 +364,23 @@ def chain_varied(
                 "motor": {"steps": [{"time": float(rng.uniform(0.1, 0.9)),
                                      "value": float(rng.uniform(-1.0, 1.0))}]},
             }  # fmt: skip
+        if drift:  # time-varying links, on every link and on the last one alone
+            e["uncertainty"]["parameters"] = {
+                "mass": {"drift": {"amplitude": float(rng.uniform(0.0, 0.3)), "frequency": 2.0}},
+                "stiffness": {"ramps": [{"start": 0.2, "stop": 0.8,
+                                         "change": float(rng.uniform(-0.3, 0.3))}]},
+            }  # fmt: skip
+            e["uncertainty"]["links"] = [{} for _ in range(links)]
+            e["uncertainty"]["links"][-1] = {
+                "parameters": {"com_distance": {"steps": [{"time": float(rng.uniform(0.1, 0.9)),
+                                                           "change": 0.2}]}},
+                "disturbances": {"motor": {"sines": [{"amplitude": 0.5, "frequency": 4.0}]}},
+            }  # fmt: skip
+        if held:  # sensor noise and a random link torque, each point its own streams
+            e["uncertainty"]["noise"] = {"std": [1e-4, 1e-3, 1e-4, 1e-3], "seed": i + 3}
+            e["uncertainty"].setdefault("disturbances", {})["link"] = {
+                "random": {"std": float(rng.uniform(0.0, 0.5)), "bandwidth": 30.0, "seed": 50 + i}
+            }
         if i % 4 == 1:
             e["simulation"]["divergence_bound"] = float(rng.uniform(0.15, 0.3))
         if i % 4 == 2:
@@ -358,18 +390,27 @@ def chain_varied(
 
 
 @pytest.mark.parametrize(
-    ("links", "control", "refs", "torques"),
-    [(2, "neural", False, False), (2, "none", False, True), (2, "neural", True, True),
-     (3, "neural", False, True), (3, "none", True, False)],
+    ("links", "control", "refs", "torques", "drift", "held"),
+    [(2, "neural", False, False, False, False), (2, "none", False, True, False, False),
+     (2, "neural", True, True, False, False), (3, "neural", False, True, False, False),
+     (3, "none", True, False, False, False), (2, "pd", False, False, False, False),
+     (3, "pd", True, True, False, False), (2, "neural", False, False, True, False),
+     (2, "pd", False, True, True, True), (3, "neural", True, False, False, True)],
     ids=["2link-cnn", "2link-none-torques", "2link-rbf-refs-torques", "3link-cnn-torques",
-         "3link-none-refs"],
+         "3link-none-refs", "2link-pd", "3link-pd-refs-torques", "2link-cnn-varying-links",
+         "2link-pd-everything", "3link-rbf-refs-noise-random"],
 )  # fmt: skip
-def test_chain_points_are_their_scalar_runs_to_the_last_bit(links, control, refs, torques):
+def test_chain_points_are_their_scalar_runs_to_the_last_bit(
+    links, control, refs, torques, drift, held
+):
     """The chain's batched loop (loops.batched_chain): every metric of every joint, the worst
     joint's and ``per_joint``, and every stop, equal to the scalar chain loop's."""
-    got = batched_as_scalar(chain_varied(12, 4 + links, links, control, refs, torques), "chain")
+    exps = chain_varied(12, 4 + links, links, control, refs, torques, drift, held)
+    got = batched_as_scalar(exps, "chain")
     assert all(len(m["per_joint"]["itae"]) == links for m in got if m["status"] == "ok")
-    assert {m["reason"] for m in got if m["status"] == "diverged"} >= {"error bound"}
+    reasons = {m["reason"] for m in got if m["status"] == "diverged"}
+    assert reasons <= {"state bound", "error bound"}
+    assert "error bound" in reasons or held  # (with random torques the state bound comes first)
 
 
 def test_without_noalias_the_same_bits():
@@ -397,7 +438,7 @@ def test_run_many_batches_what_it_can_and_runs_the_rest_alone():
         {
             "plant": {"kind": "chain", "links": [{"mass": 1.0, "length": 1.0, "com_distance": 0.5,
                       "inertia": 0.1, "stiffness": 100.0, "motor_inertia": 0.5}]},
-            "controller": {"kind": "pd", "kp": 10.0, "kd": 1.0},
+            "controller": {"kind": "model-neural"},  # the chain's batched loop has no such law
             "simulation": {"duration": 0.5, "steady_state_from": 0.1},
         }
     )  # fmt: skip
@@ -443,6 +484,21 @@ def lane_counts(monkeypatch) -> list[int]:
 
     monkeypatch.setattr(batch, "run_batch", counting)
     return lanes
+
+
+def test_a_chain_pd_gain_sweep_computes_its_jets_once():
+    """Points that differ in kp and kd alone share the references and links: the PD's jets of
+    the inverse dynamics are computed for point 0 and copied (``pd_shared``), the same bits."""
+    exps = []
+    for i, d in enumerate(chain_varied(12, 9, 2, "pd", torques=True)):
+        e = chain_varied(1, 9, 2, "pd", torques=True)[0].to_dict()  # one draw of everything
+        e["name"] = f"g{i}"
+        e["controller"] = d.controller.model_dump()  # ... but each point's own gains
+        e["simulation"] = d.simulation.model_dump()  # ... and bounds
+        exps.append(validate(e))
+    assert batch._chain_params(exps)[0].pd_shared
+    assert not batch._chain_params(chain_varied(2, 9, 2, "pd"))[0].pd_shared
+    batched_as_scalar(exps, "chain")
 
 
 def test_chain_sweep_rows_are_the_same_batched_or_not(tmp_path, lane_counts):

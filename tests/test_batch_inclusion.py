@@ -55,9 +55,9 @@ def model_neural_fields(draw) -> dict:
 
 @st.composite
 def chain_experiments(draw) -> dict:
-    """A short two-link chain with a random selection of fields set: no control and the
-    paper's controller per joint are batched (``loops.batched_chain``) unless a field they do
-    not read is set; the PD and model-neural run scalar."""
+    """A short two-link chain with a random selection of fields set: no control, the paper's
+    controller per joint and the PD are batched (``loops.batched_chain``) unless a field they
+    do not read is set; model-neural runs scalar."""
     link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1,
             "stiffness": 100.0, "motor_inertia": 0.5}  # fmt: skip
     links = [dict(link), dict(link)]
@@ -90,7 +90,7 @@ def chain_experiments(draw) -> dict:
     exp["controller"] = c
     unc: dict = {}
     pick = draw(st.sets(st.sampled_from(["drift", "disturbance", "actuator", "noise",
-                                         "per-link", "rate"]), max_size=2))  # fmt: skip
+                                         "per-link", "rate", "friction"]), max_size=2))  # fmt: skip
     if "drift" in pick:
         unc["parameters"] = {"mass": {"drift": {"amplitude": 0.2, "frequency": 2.0}}}
     if "disturbance" in pick:
@@ -246,24 +246,31 @@ def test_inclusion_decides_what_is_batched_on_a_chain() -> None:
         return {"plant": {"kind": "chain", "links": [link, link]}, **fields}
 
     torques = {"link": {"sines": [{"amplitude": 0.5, "frequency": 3.0}]}}
+    drift = {"mass": {"drift": {"amplitude": 0.1, "frequency": 1.0}}}
+    friction = {"link": {"viscous": 0.01}}
     for batched in (
         chain(),
         chain(controller={"kind": "none"}),
+        chain(controller={"kind": "pd", "kp": 10.0}),
         chain(controller={"approximator": {"kind": "rbf", "nodes": 3}}),
         chain(uncertainty={"disturbances": torques, "actuator": {"max_torque": 10.0}}),
+        chain(uncertainty={"parameters": drift}),
+        chain(uncertainty={"noise": {"std": [1e-4, 0, 0, 0]}}),
+        chain(uncertainty={"links": [{}, {"disturbances": torques, "parameters": drift}]}),
     ):
         key = batch_key(validate(batched))
         assert key is not None and key[0] == "chain", batched
-    assert batch_key(validate(chain())) != batch_key(validate(chain(controller={"kind": "none"})))
-    drift = {"mass": {"drift": {"amplitude": 0.1, "frequency": 1.0}}}
+    keys = {batch_key(validate(chain(controller={"kind": k}))) for k in ("neural", "none", "pd")}
+    assert len(keys) == 3
+    # the same terms on another link: another structure, another batch
+    first = chain(uncertainty={"links": [{"parameters": drift}, {}]})
+    second = chain(uncertainty={"links": [{}, {"parameters": drift}]})
+    assert batch_key(validate(first)) != batch_key(validate(second))
     for unread in (
-        chain(controller={"kind": "pd", "kp": 10.0}),
         chain(controller={"kind": "model-neural"}),
         chain(controller={"adaptation": {"frozen": True}}),
-        chain(uncertainty={"parameters": drift}),
-        chain(uncertainty={"noise": {"std": [1e-4, 0, 0, 0]}}),
-        chain(uncertainty={"links": [{}, {"disturbances": torques}]}),
         chain(uncertainty={"actuator": {"max_rate": 5.0}}),
-        chain(uncertainty={"friction": {"link": {"viscous": 0.01}}}),
+        chain(uncertainty={"friction": friction}),
+        chain(uncertainty={"links": [{}, {"friction": friction}]}),
     ):
         assert batch_key(validate(unread)) is None, unread

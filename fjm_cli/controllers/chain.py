@@ -201,13 +201,13 @@ def neural_chain_record(c: NeuralChainCtl, z, dz, xm, R, links, tau, dl, dm, rec
 
 # ------------------------------------------------------------------------------------- pd
 @jit
-def _jmul(a0, a1, a2, b0, b1, b2) -> tuple[float, float, float]:
+def jet_mul(a0, a1, a2, b0, b1, b2) -> tuple[float, float, float]:
     """(a b, (a b)', (a b)'') from the jets (a, a', a'') and (b, b', b'')."""
     return a0 * b0, a1 * b0 + a0 * b1, a2 * b0 + 2.0 * a1 * b1 + a0 * b2
 
 
 @jit
-def _jsincos(a0, a1, a2) -> tuple[float, float, float, float, float, float]:
+def jet_sincos(a0, a1, a2) -> tuple[float, float, float, float, float, float]:
     """The jets of sin a and cos a."""
     s, c = np.sin(a0), np.cos(a0)
     return s, c * a1, c * a2 - s * a1 * a1, c, -s * a1, -s * a2 - c * a1 * a1
@@ -229,16 +229,16 @@ def inverse_dynamics_jets(links, gravity, mu, beta, R, jets) -> None:
     P, V, A = jets[0], jets[1], jets[2]
     acc0 = acc1 = acc2 = 0.0
     for j in range(n - 1, -1, -1):
-        sj = _jsincos(P[j, 0], P[j, 1], P[j, 2])
+        sj = jet_sincos(P[j, 0], P[j, 1], P[j, 2])
         g = gravity * beta[j]
         t0 = g * sj[0] + links[ch.INERTIA, j] * A[j, 0]
         t1 = g * sj[1] + links[ch.INERTIA, j] * A[j, 1]
         t2 = g * sj[2] + links[ch.INERTIA, j] * A[j, 2]
         for k in range(n):
-            sc = _jsincos(P[j, 0] - P[k, 0], P[j, 1] - P[k, 1], P[j, 2] - P[k, 2])
-            ca = _jmul(sc[3], sc[4], sc[5], A[k, 0], A[k, 1], A[k, 2])
-            v2 = _jmul(V[k, 0], V[k, 1], V[k, 2], V[k, 0], V[k, 1], V[k, 2])
-            sv = _jmul(sc[0], sc[1], sc[2], v2[0], v2[1], v2[2])
+            sc = jet_sincos(P[j, 0] - P[k, 0], P[j, 1] - P[k, 1], P[j, 2] - P[k, 2])
+            ca = jet_mul(sc[3], sc[4], sc[5], A[k, 0], A[k, 1], A[k, 2])
+            v2 = jet_mul(V[k, 0], V[k, 1], V[k, 2], V[k, 0], V[k, 1], V[k, 2])
+            sv = jet_mul(sc[0], sc[1], sc[2], v2[0], v2[1], v2[2])
             t0 += mu[j, k] * (ca[0] + sv[0])
             t1 += mu[j, k] * (ca[1] + sv[1])
             t2 += mu[j, k] * (ca[2] + sv[2])

@@ -592,16 +592,7 @@ def batch_plant(
         for b in range(B):
             T[r, b] = 1.0
     for i in range(n_terms):
-        row, kind = R_D + P.term_which[i], P.term_kind[i]
-        for b in range(B):  # uncertainty._term
-            a, bb, c = P.term_abc[i, 0, b], P.term_abc[i, 1, b], P.term_abc[i, 2, b]
-            if kind == DRIFT:
-                d = a * np.sin(bb * t + c)
-            elif kind == STEP:
-                d = bb if t_step >= a else 0.0
-            else:
-                d = c * min(1.0, max(0.0, (t - a) / (bb - a)))
-            T[row, b] += d
+        batch_term(P.term_kind[i], P.term_abc[i], t, t_step, T[R_D + P.term_which[i]])
     for b in range(B):  # plant.plant_rhs with plant_at's parameters
         D, J = P.D[b] * T[R_D, b], P.J[b] * T[R_J, b]
         m, l, k = P.m[b] * T[R_M, b], P.l[b] * T[R_L, b], P.k[b] * T[R_K, b]
@@ -611,6 +602,21 @@ def batch_plant(
         dZ[1, b] = (T[D_L, b] - gravity_torque - spring) / D
         dZ[2, b] = Z[3, b]
         dZ[3, b] = (T[TAU, b] + T[D_M, b] + spring) / J
+
+
+@jit_inline
+def batch_term(kind: int, abc: np.ndarray, t: float, t_step: float, out: np.ndarray) -> None:
+    """out[b] += ``uncertainty._term`` of a parameter term of kind ``kind`` whose a, b, c are
+    abc[:, b], for every point b."""
+    for b in range(np.uint64(out.shape[0])):
+        a, bb, c = abc[0, b], abc[1, b], abc[2, b]
+        if kind == DRIFT:
+            d = a * np.sin(bb * t + c)
+        elif kind == STEP:
+            d = bb if t_step >= a else 0.0
+        else:
+            d = c * min(1.0, max(0.0, (t - a) / (bb - a)))
+        out[b] += d
 
 
 @jit_inline
@@ -771,8 +777,8 @@ CARRIED = ("active", "status", "steps", "acc", "kept")
 def compact(Z: np.ndarray, P: Any, W: Any, keep: np.ndarray, shared=SHARED, work=None):
     """(Z, P, W) of the lanes ``keep`` only (a lane's arithmetic does not depend on its
     neighbours, so its bits do not change). ``shared``: the fields of P that every point
-    shares; ``work(B)``: new work arrays of the family for B lanes (default: the single
-    link's)."""
+    shares; ``work(P)``: new work arrays of the family for the lanes of P (default: the
+    single link's)."""
     B = Z.shape[1]
 
     def take(name: str, a):
@@ -783,10 +789,7 @@ def compact(Z: np.ndarray, P: Any, W: Any, keep: np.ndarray, shared=SHARED, work
         return np.ascontiguousarray(a[..., keep])
 
     P2 = type(P)(*(take(n, getattr(P, n)) for n in type(P)._fields))
-    if work is None:
-        W2 = new_work(Z.shape[0], W.phi.shape[0], keep.size, W.H.shape[0])
-    else:
-        W2 = work(keep.size)
+    W2 = work(P2) if work else new_work(Z.shape[0], W.phi.shape[0], keep.size, W.H.shape[0])
     for name in CARRIED:
         getattr(W2, name)[...] = getattr(W, name)[..., keep]
     return np.ascontiguousarray(Z[:, keep]), P2, W2

@@ -1,21 +1,25 @@
-"""Many sweep points of the n-link chain in one loop: no control or the paper's controller per
-joint (``controllers.chain.NeuralChainCtl``), vectorised across points.
+"""Many sweep points of the n-link chain in one loop: no control, the paper's controller per
+joint (``controllers.chain.NeuralChainCtl``) or the PD with rigid-model feed-forward
+(``PDChainCtl``), vectorised across points.
 
 The chain's family of the batched loop (``loops.batched.batch_loop``): the same RK4 skeleton,
 lane bookkeeping and compaction as the single link, with the chain's parts below. A batch holds
 B experiments with the same number of links, controller kind and network size, dt and number of
-steps, sine terms per joint and kinds of disturbance torques; every link parameter, gain,
-reference and bound may differ. The state is Z[i, b] with the layout of ``loops.chain``
-(joint i's q, q', theta, theta' at rows 4i..4i+3, then each joint's W1, W2, W3, alpha_hat).
+steps, sine terms per joint, kinds of time-varying link parameters and of disturbance torques,
+with or without per-step random signals; every link parameter, gain, reference, bound and torque
+limit may differ, and each point draws its own random signals. The state is Z[i, b] with the
+layout of ``loops.chain`` (joint i's q, q', theta, theta' at rows 4i..4i+3, then each joint's
+W1, W2, W3, alpha_hat).
 
 Every operation of ``loops.chain.chain_loop_rhs`` (``chain_measure``, the controller, the
-saturation, ``plants.chain.chain_rhs`` with fixed parameters) is written as a loop over the
+saturation, ``chain_params_at`` and ``plants.chain.chain_rhs``) is written as a loop over the
 points b in the same order of floating-point operations, so that each point's result equals its
 scalar run to the last bit (``tests/test_batch.py``). The paper's law per joint is the single
 link's batched law (``loops.batched.batch_neural``) on the joint's measured state and its own
 network states. The chain's sines and cosines have loops of their own (libm calls), so that the
-arithmetic around them vectorises. Time-varying link parameters, noise, random torques, friction
-and a rate limit run scalar (``sim.batch.batch_key`` refuses them).
+arithmetic around them vectorises. The PD's jets of the inverse dynamics are computed a lane at
+a time (once for all when every point has the same references and links). Friction, a rate
+limit and the model-neural controller run scalar (``sim.batch.batch_key`` refuses them).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fjm_cli.controllers.chain import jet_mul, jet_sincos
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.jit import jit_inline
 from fjm_cli.loops.batched import (
@@ -31,10 +36,12 @@ from fjm_cli.loops.batched import (
     N_TMP,
     NEURAL,
     OK,
+    PD,
     TAU,
     batch_accumulate,
     batch_loop,
     batch_neural,
+    batch_term,
     stop_lane,
 )
 from fjm_cli.loops.rk4 import ERROR_BOUND
@@ -63,7 +70,10 @@ class ChainBatchParams(NamedTuple):
     eta: np.ndarray
     alpha_min: np.ndarray
     floor_rate: np.ndarray
-    law: int  # NEURAL or NONE
+    law: int  # NEURAL, PD or NONE
+    kp: np.ndarray  # (B,) PD: [N m/rad]
+    kd: np.ndarray  # (B,) PD: [N m s/rad]
+    pd_shared: bool  # PD: the same references and links everywhere: the jets once, point 0
     net_kind: int
     order: int
     nb: int
@@ -81,6 +91,11 @@ class ChainBatchParams(NamedTuple):
     dist_ch: np.ndarray  # (r,) int64: its channel (0 link, 1 motor)
     dist_kind: np.ndarray  # (r,) int64: SINE or STEP
     dist_abc: np.ndarray  # (r, 3, B) its a, b, c per point [N m]
+    term_which: np.ndarray  # (p,) int64: the link parameter of each time-varying term
+    term_link: np.ndarray  # (p,) int64: its link
+    term_kind: np.ndarray  # (p,) int64: DRIFT, STEP or RAMP
+    term_abc: np.ndarray  # (p, 3, B) its a, b, c per point
+    held: bool  # every point draws per-step random signals (noise, random torques): W.H
     max_torque: np.ndarray  # (n, B) [N m] (inf: no limit)
     ss_from: np.ndarray
     bound: np.ndarray
@@ -116,11 +131,17 @@ class ChainBatchWork(NamedTuple):
     sn: np.ndarray  # (n, B) sin of the absolute angles
     sd: np.ndarray  # (n, n, B) sin and cos of their differences (j < k)
     cd: np.ndarray
+    links: np.ndarray  # (6, n, B) the links in effect (time-varying terms applied)
+    mu: np.ndarray  # (n, n, B) and their coefficients
+    beta: np.ndarray  # (n, B)
+    jets: np.ndarray  # (4, n, 3, B) PD: ``controllers.chain.inverse_dynamics_jets``'s
+    H: np.ndarray  # (rows, 6n, B) the held signals of steps k_start.. (``HeldStream`` columns)
 
 
 # ChainBatchParams fields shared by every point
 SHARED = frozenset({"law", "net_kind", "order", "nb", "ref_start", "shared_ref", "dist_joint",
-                    "dist_ch", "dist_kind"})  # fmt: skip
+                    "dist_ch", "dist_kind", "pd_shared", "term_which", "term_link",
+                    "term_kind", "held"})  # fmt: skip
 
 
 @jit_inline
@@ -160,14 +181,23 @@ def chain_batch_references(t: float, P: ChainBatchParams, R: np.ndarray, stages:
 
 
 @jit_inline
-def chain_batch_torques(t: float, t_step: float, P: ChainBatchParams, W: ChainBatchWork) -> None:
-    """W.d_link, W.d_motor: ``loops.chain.chain_measure``'s torques without held signals
-    (0.0, then each torque term of ``uncertainty._term`` in row order)."""
+def chain_batch_torques(
+    t: float, t_step: float, hrow: int, P: ChainBatchParams, W: ChainBatchWork
+) -> None:  # fmt: skip
+    """W.d_link, W.d_motor: ``loops.chain.chain_measure``'s torques (the held ones of the step,
+    or 0.0, then each torque term of ``uncertainty._term`` in row order)."""
     B = np.uint64(W.tau.shape[1])
-    for i in range(W.tau.shape[0]):
-        for b in range(B):
-            W.d_link[i, b] = 0.0
-            W.d_motor[i, b] = 0.0
+    n = W.tau.shape[0]
+    if P.held:  # the held random torques of the step (link, motor) per joint
+        for i in range(n):
+            for b in range(B):
+                W.d_link[i, b] = W.H[hrow, 4 * n + 2 * i, b]
+                W.d_motor[i, b] = W.H[hrow, 4 * n + 2 * i + 1, b]
+    else:
+        for i in range(n):
+            for b in range(B):
+                W.d_link[i, b] = 0.0
+                W.d_motor[i, b] = 0.0
     for r in range(P.dist_kind.shape[0]):
         out = W.d_link[P.dist_joint[r]] if P.dist_ch[r] == 0 else W.d_motor[P.dist_joint[r]]
         if P.dist_kind[r] == STEP:
@@ -182,10 +212,10 @@ def chain_batch_torques(t: float, t_step: float, P: ChainBatchParams, W: ChainBa
 
 @jit_inline
 def chain_batch_plant(Z: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ) -> None:
-    """dZ[0:4n]: ``plants.chain.chain_rhs`` per point with fixed parameters (``varying``
-    False), under the applied torques W.tau and W.d_link, W.d_motor."""
+    """dZ[0:4n]: ``plants.chain.chain_rhs`` per point with the links in effect W.links (and
+    their coefficients W.mu, W.beta), under the applied torques W.tau, W.d_link, W.d_motor."""
     B = np.uint64(Z.shape[1])
-    L, mu, beta = P.links, P.mu, P.beta
+    L, mu, beta = W.links, W.mu, W.beta
     n = L.shape[1]
     M, h, ph, dph = W.M, W.h, W.ph, W.dph
     for b in range(B):  # absolute: phi = T q and phi' = T q', running sums from 0.0
@@ -265,29 +295,141 @@ def chain_batch_rhs(
     W: ChainBatchWork, dZ,
 ) -> None:  # fmt: skip
     """dZ = f(Z) at stage time t of the step that started at t_step, for every point
-    (``loops.chain.chain_loop_rhs`` without held signals or a rate limit); W.tau holds the
-    applied torques."""
+    (``loops.chain.chain_loop_rhs`` without a rate limit; the held signals of the step are row
+    ``hrow`` of W.H); W.tau holds the applied torques."""
     B = np.uint64(Z.shape[1])
     n = P.links.shape[1]
     X = W.xm
-    for j in range(4 * n):  # chain_measure: xm = z
-        for b in range(B):
-            X[j, b] = Z[j, b]
-    chain_batch_torques(t, t_step, P, W)
+    if P.held:  # chain_measure: xm = z + the noise held over the step
+        for j in range(4 * n):
+            for b in range(B):
+                X[j, b] = Z[j, b] + W.H[hrow, j, b]
+    else:
+        for j in range(4 * n):
+            for b in range(B):
+                X[j, b] = Z[j, b]
+    chain_batch_torques(t, t_step, hrow, P, W)
     T = W.tmp
     size = 3 * P.nb + 1
+    if P.law == PD:
+        chain_batch_jets(Rs, P, W)
     for i in range(n):
         if P.law == NEURAL:  # controllers.chain.neural_chain_control
             for j in range(4):
                 for b in range(B):
                     W.xj[j, b] = X[4 * i + j, b]
             batch_neural(W.xj, Z, 4 * n + i * size, Rs[i], P, W, dZ)
+        elif P.law == PD:  # controllers.chain.pd_chain_law, joint i
+            for b in range(B):
+                k, J = P.links[ch.STIFFNESS, i, b], P.links[ch.MOTOR_INERTIA, i, b]
+                q = Rs[i, 0, b]
+                th = q + W.jets[3, i, 0, b] / k
+                th1 = Rs[i, 1, b] + W.jets[3, i, 1, b] / k
+                th2 = Rs[i, 2, b] + W.jets[3, i, 2, b] / k
+                tau_ff = J * th2 - k * (q - th)
+                T[TAU, b] = (
+                    tau_ff + P.kp[b] * (th - X[4 * i + 2, b]) + P.kd[b] * (th1 - X[4 * i + 3, b])
+                )
         else:
             for b in range(B):
                 T[TAU, b] = 0.0
         for b in range(B):  # chain_loop_rhs: the saturated command, always clipped
             W.tau[i, b] = min(P.max_torque[i, b], max(-P.max_torque[i, b], T[TAU, b]))
+    if P.term_kind.shape[0] > 0:
+        chain_batch_links(t, t_step, P, W)
     chain_batch_plant(Z, P, W, dZ)
+
+
+@jit_inline
+def chain_batch_links(t: float, t_step: float, P: ChainBatchParams, W: ChainBatchWork) -> None:
+    """W.links: ``loops.chain.chain_params_at`` per point (nominal times 1 + the sum of the
+    link's terms), then W.mu, W.beta: ``plants.chain.coefficients`` of them."""
+    B = np.uint64(W.links.shape[2])
+    L, n = W.links, W.links.shape[1]
+    for p in range(6):
+        for i in range(n):
+            for b in range(B):
+                L[p, i, b] = 1.0
+    for r in range(P.term_kind.shape[0]):
+        batch_term(P.term_kind[r], P.term_abc[r], t, t_step, L[P.term_which[r], P.term_link[r]])
+    for p in range(6):
+        for i in range(n):
+            for b in range(B):
+                L[p, i, b] *= P.links[p, i, b]
+    mu, beta = W.mu, W.beta
+    for j in range(n):
+        for k in range(j, n):
+            for b in range(B):
+                outer = 0.0  # mass of the links beyond k, each seen at l_j l_k
+                for i in range(k + 1, n):
+                    outer += L[ch.MASS, i, b]
+                a_kj = L[ch.COM, k, b] if j == k else L[ch.LENGTH, j, b]
+                v = L[ch.MASS, k, b] * a_kj * L[ch.COM, k, b] + (
+                    L[ch.LENGTH, j, b] * L[ch.LENGTH, k, b] * outer
+                )
+                mu[j, k, b] = v
+                mu[k, j, b] = v
+        for b in range(B):
+            outer = 0.0
+            for i in range(j + 1, n):
+                outer += L[ch.MASS, i, b]
+            beta[j, b] = L[ch.MASS, j, b] * L[ch.COM, j, b] + L[ch.LENGTH, j, b] * outer
+
+
+@jit_inline
+def _lane_jets(Rs: np.ndarray, P: ChainBatchParams, J: np.ndarray, b) -> None:
+    """J[:, :, :, b]: ``controllers.chain.inverse_dynamics_jets`` of lane b, the same
+    operations in the same order (a lane at a time: the jets are a few sincos per joint
+    pair, and shared by every lane in a gain sweep)."""
+    n = J.shape[1]
+    for d in range(3):
+        s0 = s1 = s2 = 0.0
+        for i in range(n):
+            s0 += Rs[i, d, b]
+            s1 += Rs[i, d + 1, b]
+            s2 += Rs[i, d + 2, b]
+            J[d, i, 0, b], J[d, i, 1, b], J[d, i, 2, b] = s0, s1, s2
+    acc0 = acc1 = acc2 = 0.0
+    for j in range(n - 1, -1, -1):
+        sj = jet_sincos(J[0, j, 0, b], J[0, j, 1, b], J[0, j, 2, b])
+        g = P.gravity[b] * P.beta[j, b]
+        inertia = P.links[ch.INERTIA, j, b]
+        t0 = g * sj[0] + inertia * J[2, j, 0, b]
+        t1 = g * sj[1] + inertia * J[2, j, 1, b]
+        t2 = g * sj[2] + inertia * J[2, j, 2, b]
+        for k in range(n):
+            sc = jet_sincos(
+                J[0, j, 0, b] - J[0, k, 0, b], J[0, j, 1, b] - J[0, k, 1, b],
+                J[0, j, 2, b] - J[0, k, 2, b],
+            )  # fmt: skip
+            ca = jet_mul(sc[3], sc[4], sc[5], J[2, k, 0, b], J[2, k, 1, b], J[2, k, 2, b])
+            v0, v1, v2 = J[1, k, 0, b], J[1, k, 1, b], J[1, k, 2, b]
+            vv = jet_mul(v0, v1, v2, v0, v1, v2)
+            sv = jet_mul(sc[0], sc[1], sc[2], vv[0], vv[1], vv[2])
+            m = P.mu[j, k, b]
+            t0 += m * (ca[0] + sv[0])
+            t1 += m * (ca[1] + sv[1])
+            t2 += m * (ca[2] + sv[2])
+        acc0 += t0
+        acc1 += t1
+        acc2 += t2
+        J[3, j, 0, b], J[3, j, 1, b], J[3, j, 2, b] = acc0, acc1, acc2
+
+
+@jit_inline
+def chain_batch_jets(Rs: np.ndarray, P: ChainBatchParams, W: ChainBatchWork) -> None:
+    """W.jets: the PD's jets of the nominal inverse dynamics along each point's reference
+    (for point 0 alone, copied, when every point has the same references and links)."""
+    B = np.uint64(W.jets.shape[3])
+    B1 = np.uint64(1) if P.pd_shared else B
+    for b in range(B1):
+        _lane_jets(Rs, P, W.jets, b)
+    if P.pd_shared:
+        n = W.jets.shape[1]
+        for i in range(n):
+            for d in range(3):
+                for b in range(B1, B):
+                    W.jets[3, i, d, b] = W.jets[3, i, d, 0]
 
 
 @jit_inline
@@ -318,8 +460,11 @@ def chain_batch_observe(
 chain_batch_run = batch_loop(chain_batch_references, chain_batch_rhs, chain_batch_observe)
 
 
-def new_chain_work(n: int, nz: int, nb: int, B: int) -> ChainBatchWork:
-    """The work arrays of a batch of B points of n links and nz states."""
+def new_chain_work(n: int, nz: int, nb: int, P: ChainBatchParams, held_rows: int = 0):
+    """The work arrays of a batch of n links and nz states with the parameters P (the links in
+    effect start as P's, for runs without time-varying terms); ``held_rows``: the rows of
+    W.H (0 without held signals)."""
+    B = P.links.shape[-1]
     acc = np.zeros((n, mt.N_ACC, B))
     acc[:, mt.MAX_SS] = -1.0
 
@@ -330,4 +475,5 @@ def new_chain_work(n: int, nz: int, nb: int, B: int) -> ChainBatchWork:
         z(nz), z(nz), z(nz), z(nz), z(3, n, 5), z(nb), z(N_TMP), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B), z(nz),
         z(4 * n), z(4), z(n), z(n), z(n), z(n, n), z(n), z(n), z(n), z(n), z(n, n), z(n, n),
+        P.links.copy(), P.mu.copy(), P.beta.copy(), z(4, n, 3), z(held_rows, 6 * n),
     )  # fmt: skip

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from fjm_cli.controllers.chain import NeuralChainCtl
+from fjm_cli.controllers.chain import NeuralChainCtl, PDChainCtl
 from fjm_cli.controllers.model_neural import PREDICTION_ERROR, REFERENCE_INPUTS, ModelNeuralCtl
 from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
@@ -35,7 +35,14 @@ from fjm_cli.loops.batched import (
 from fjm_cli.loops.batched_chain import ChainBatchParams
 from fjm_cli.plants.chain import LINK_FIELDS
 from fjm_cli.sim.simulation import REASONS, build, build_chain, chain_metrics, simulate
-from fjm_cli.sim.uncertainty import HeldStream, has_held_signals, param_terms, torque_terms
+from fjm_cli.sim.uncertainty import (
+    HeldStream,
+    disturbance_terms,
+    has_held_signals,
+    param_terms,
+    per_joint,
+    torque_terms,
+)
 
 # points per unit of work, a sweep's default. 64 lanes ran a 1000-point paper-CNN sweep 1.45x,
 # PD 1.2x and model-neural 1.2x faster than 16 (docs/speed.md); an interrupted unit loses seconds
@@ -68,9 +75,11 @@ BATCH_READS = (
     "simulation.duration", "simulation.steady_state_from", "simulation.record_every",
     "simulation.divergence_bound", "simulation.error_bound", "uncertainty.parameters",
     "uncertainty.disturbances", "uncertainty.actuator", "uncertainty.noise",
+    "uncertainty.links",
 )  # fmt: skip
 # ``uncertainty.actuator`` holds a rate limit too, which the batched loop does not apply:
-# batch_key refuses it. Frozen weights (``controller.adaptation.frozen``) are not read: such a
+# batch_key refuses it, and friction in ``uncertainty.links`` (a chain's per-link terms; the
+# single link has none). Frozen weights (``controller.adaptation.frozen``) are not read: such a
 # point runs scalar.
 
 
@@ -152,11 +161,18 @@ def _set_leaves_read(exp: Experiment) -> bool:
     )
 
 
+def _term_kinds(terms: np.ndarray, joints: np.ndarray) -> tuple:
+    """(target, kind, joint) of each row of ``param_terms`` or ``torque_terms``."""
+    return tuple(zip(*terms[:, :2].astype(int).T.tolist(), joints.tolist(), strict=True))
+
+
 def _chain_key(exp: Experiment) -> tuple | None:
-    """``batch_key`` of a chain (``loops.batched_chain``): no control or the paper's
-    controller per joint, sine references, deterministic torques and a torque limit."""
+    """``batch_key`` of a chain (``loops.batched_chain``): no control, the paper's controller
+    per joint or the PD, sine references, time-varying link parameters, deterministic and
+    random torques, noise and a torque limit."""
     c = exp.controller
-    if not isinstance(c, NeuralController | NoController) or not _set_leaves_read(exp):
+    laws = NeuralController | NoController | PDController
+    if not isinstance(c, laws) or not _set_leaves_read(exp):
         return None
     if isinstance(c, NeuralController) and c.adaptation.frozen:
         return None
@@ -164,19 +180,28 @@ def _chain_key(exp: Experiment) -> tuple | None:
     refs = exp.references()
     if not all(isinstance(r, SineReference | MultisineReference) for r in refs):
         return None
-    if param_terms(unc.parameters, LINK_FIELDS).shape[0] or has_held_signals(exp):
-        return None  # time-varying links (coefficients per stage) and random signals: scalar
     if unc.actuator is not None and unc.actuator.max_rate is not None:
         return None
     if isinstance(c, NeuralController):
         a = c.approximator
         size: tuple = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
     else:
-        size = ("none",)
+        size = (c.kind,)
+    lus = unc.links or []
+    if any(lu.friction is not None for lu in lus):
+        return None
     terms = tuple(1 if isinstance(r, SineReference) else len(r.terms) for r in refs)
-    torques = tuple(map(tuple, torque_terms(exp)[:, :2].astype(int).tolist()))
+    # the kinds of the terms on each link, as simulation.build_chain lays them out
+    varying = _term_kinds(*per_joint(
+        exp, param_terms(unc.parameters, LINK_FIELDS),
+        [param_terms(lu.parameters, LINK_FIELDS) for lu in lus],
+    ))  # fmt: skip
+    torques = _term_kinds(*per_joint(
+        exp, disturbance_terms(unc.disturbances), [disturbance_terms(lu.disturbances) for lu in lus]
+    ))  # fmt: skip
     s = exp.simulation
-    return ("chain", exp.n_joints, *size, s.dt, s.n_steps, terms, torques)
+    return ("chain", exp.n_joints, *size, s.dt, s.n_steps, terms, varying, torques,
+            has_held_signals(exp))  # fmt: skip
 
 
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
@@ -306,6 +331,7 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
 
     c0 = loops[0].ctrl
     neural = isinstance(c0, NeuralChainCtl)
+    pd = isinstance(c0, PDChainCtl)
 
     def ctl(f) -> np.ndarray:  # the paper's law's parameter per point (zeros without control)
         return stack(lambda e, lp: float(f(lp.ctrl.base))) if neural else np.zeros(B)
@@ -321,6 +347,15 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         for lp in loops
     )
     nb = int(c0.base.nb) if neural else 0
+    for lp in loops if pd else ():  # the PD's nominal model is the plant's: the same numbers
+        assert np.array_equal(lp.ctrl.mu, lp.scratch.work.mu)
+        assert np.array_equal(lp.ctrl.beta, lp.scratch.work.beta)
+    same_links = all(np.array_equal(lp.plant.links, loops[0].plant.links)
+                     and lp.plant.gravity == loops[0].plant.gravity for lp in loops)  # fmt: skip
+
+    def pd_gain(name: str) -> np.ndarray:
+        return stack(lambda e, lp: float(getattr(lp.ctrl, name))) if pd else np.zeros(B)
+
     P = ChainBatchParams(
         stack(lambda e, lp: lp.plant.links),
         stack(lambda e, lp: lp.plant.gravity),
@@ -337,7 +372,10 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         adapt("eta"),
         adapt("alpha_min"),
         adapt("floor_rate"),
-        NEURAL if neural else bc.NONE,
+        NEURAL if neural else PD if pd else bc.NONE,
+        pd_gain("kp"),
+        pd_gain("kd"),
+        pd and shared_ref and same_links,
         int(c0.base.net_kind) if neural else 0,
         int(c0.base.order) if neural else 0,
         nb,
@@ -355,6 +393,11 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         np.ascontiguousarray(loops[0].torque_terms[:, 0], dtype=np.int64),
         np.ascontiguousarray(loops[0].torque_terms[:, 1], dtype=np.int64),
         stack(lambda e, lp: lp.torque_terms[:, 2:]),
+        np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
+        np.ascontiguousarray(loops[0].param_link, dtype=np.int64),
+        np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),
+        stack(lambda e, lp: lp.param_terms[:, 2:]),
+        has_held_signals(exps[0]),
         stack(lambda e, lp: lp.max_torque),
         stack(lambda e, lp: e.simulation.steady_state_from),
         stack(lambda e, lp: e.simulation.divergence_bound),
@@ -373,18 +416,20 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     B = len(exps)
     if exps[0].is_chain:
         P, Z = _chain_params(exps)
-        n, nz, nb = exps[0].n_joints, Z.shape[0], P.nb
-
-        def work(lanes: int) -> Any:
-            return bc.new_chain_work(n, nz, nb, lanes)
-
-        W, run, shared, finish = work(B), bc.chain_batch_run, bc.SHARED, chain_metrics
-        held = False
     else:
         P, Z = _params(exps)
-        W = new_work(Z.shape[0], P.nb, B, min(s.n_steps, COMPACT_EVERY) + 1 if P.held else 0)
+    held = P.held
+    rows = min(s.n_steps, COMPACT_EVERY) + 1 if held else 0  # of W.H: a chunk and the final row
+    if exps[0].is_chain:
+        n, nz, nb = exps[0].n_joints, Z.shape[0], P.nb
+
+        def work(P: Any) -> Any:
+            return bc.new_chain_work(n, nz, nb, P, rows)
+
+        W, run, shared, finish = work(P), bc.chain_batch_run, bc.SHARED, chain_metrics
+    else:
+        W = new_work(Z.shape[0], P.nb, B, rows)
         run, shared, work, finish = batch_run, bl.SHARED, None, mt.finalize
-        held = P.held
     # each point's own random signals, drawn chunk by chunk as its scalar run draws them
     streams = [HeldStream(e) for e in exps] if held else []
     lanes = np.arange(B)  # the point of each lane
