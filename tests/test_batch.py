@@ -259,6 +259,32 @@ def test_model_neural_inertia_reaches_its_bounds_in_the_batch():
     assert pinned >= 2  # bounds were reached and held
 
 
+@pytest.mark.parametrize("law", ["exact", "none"])
+@pytest.mark.parametrize(
+    ("shared_ref", "drift", "torques", "held"),
+    [(True, False, False, False), (False, True, True, False), (True, False, True, True)],
+    ids=["plain", "refs-varying-torques", "torques-noise-random"],
+)  # fmt: skip
+def test_exact_and_no_control_points_are_their_scalar_runs_to_the_last_bit(
+    law, shared_ref, drift, torques, held
+):
+    """The exact-model limit (``controllers.exact``) and tau = 0 in the batched loop; a third of
+    the points with a tracking-error bound they cross at their own times."""
+    rng = np.random.default_rng(11)
+    exps = []
+    for i, e in enumerate(varied(12, 5, False, shared_ref, drift, False, torques, held)):
+        d = e.to_dict()
+        d["controller"] = {"kind": law}
+        if law == "exact":
+            d["controller"]["gains"] = {f"k{j}": float(rng.uniform(0.8, 3.0)) for j in (1, 2, 3, 4)}
+        if i % 3 == 1:
+            d["simulation"]["error_bound"] = float(rng.uniform(1e-5, 1e-3)) * (
+                1.0 if law == "exact" else 100.0
+            )
+        exps.append(validate(d))
+    batched_as_scalar(exps, law)
+
+
 @pytest.mark.parametrize(
     ("held", "learning", "chain"),
     [(False, False, None), (True, False, None), (True, True, None), (True, False, "neural"),

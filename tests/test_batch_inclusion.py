@@ -143,9 +143,11 @@ def experiments(draw) -> dict:
         )  # fmt: skip
     if draw(st.booleans()):
         c["adaptation"] = {"leakage": draw(st.floats(0.01, 0.5)), "eta": draw(st.floats(50, 200))}
-    kind = draw(st.sampled_from(["neural", "pd", "model-neural"]))
+    kind = draw(st.sampled_from(["neural", "pd", "model-neural", "exact", "none"]))
     if kind == "pd":  # the PD, batched too
         c = {"kind": "pd", "kd": draw(pos)}
+    elif kind in ("exact", "none"):  # the exact-model limit and tau = 0, batched too
+        c = {"kind": kind, **({"gains": c["gains"]} if kind == "exact" else {})}
     elif kind == "model-neural":  # batched unless its weights are frozen
         c = {"kind": "model-neural", "gains": c["gains"], **draw(model_neural_fields())}
     exp["controller"] = c
@@ -189,9 +191,11 @@ def test_batched_and_scalar_sweeps_give_the_same_rows(tmp_path_factory, exp, k1)
     src = folder / "e.yaml"
     src.write_text(yaml.safe_dump(exp))
     kind = exp["controller"].get("kind")
-    swept, scale = {"pd": ("controller.kp", 10.0), "none": ("plant.links.0.mass", 1.0)}.get(
-        kind, ("controller.gains.k1", 1.0)
-    )
+    chain = exp.get("plant", {}).get("kind") == "chain"
+    swept, scale = {
+        "pd": ("controller.kp", 10.0),
+        "none": ("plant.links.0.mass" if chain else "plant.mass", 1.0 if chain else 0.2),
+    }.get(kind, ("controller.gains.k1", 1.0))
     grid = f"{swept}=" + ",".join(repr(scale * v) for v in k1)
     event("batched loop" if batch_key(validate(exp)) is not None else "scalar loop only")
     event(f"{exp.get('plant', {}).get('kind', 'single-link')} {kind or 'neural'}")
@@ -233,9 +237,10 @@ def test_inclusion_decides_what_is_batched() -> None:
         {"uncertainty": {"actuator": {"max_rate": 5.0}}},
         {"uncertainty": {"friction": {"link": {"viscous": 0.01}}}},
         {"controller": {"kind": "model-neural", "adaptation": {"frozen": True}}},
-        {"controller": {"kind": "exact"}},
     ):
         assert batch_key(validate(unread)) is None, unread
+    assert batch_key(validate({"controller": {"kind": "exact"}})) is not None
+    assert batch_key(validate({"controller": {"kind": "none"}})) is not None
 
 
 def test_inclusion_decides_what_is_batched_on_a_chain() -> None:

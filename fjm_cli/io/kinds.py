@@ -76,7 +76,8 @@ KINDS: dict[str, Kind] = {
         ),
         Kind(
             "exact", config.ExactController, _simulation("exact_part"), None,
-            lambda c: "exact", grid=True, warm={}, doc="backstepping with the true model",
+            lambda c: "exact", grid=True, batched=True, warm={},
+            doc="backstepping with the true model",
         ),
         Kind(
             "pd", config.PDController, _simulation("pd_part"), _simulation("pd_chain_part"),
@@ -85,7 +86,8 @@ KINDS: dict[str, Kind] = {
         ),
         Kind(
             "none", config.NoController, _simulation("none_part"),
-            _simulation("none_chain_part"), lambda c: "none", warm={}, doc="tau = 0",
+            _simulation("none_chain_part"), lambda c: "none", batched=True, warm={},
+            doc="tau = 0",
         ),
         Kind(
             "plugin", config.PluginController, _simulation("plugin_part"), None,

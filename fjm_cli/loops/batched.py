@@ -1,14 +1,14 @@
-"""Many sweep points in one loop: the paper's controller, model-neural or the PD on the single
-link, vectorised across points.
+"""Many sweep points in one loop: the paper's controller, model-neural, the PD, the exact-model
+limit or no control on the single link, vectorised across points.
 
 A batch holds B experiments that share their structure (the single link, the ``neural``
 controller with the same network kind and basis size, the ``model-neural`` with the same
-network, law, inputs and observer (not frozen), or the ``pd``, the same dt and number of
-steps, the same number of reference terms, the same kinds of time-varying parameters and
-disturbance torques, with or without a torque limit and per-step random signals, and no other
-``uncertainty:``); every parameter may differ, and each point draws its own random signals
-(``sim.batch.run_batch``). The state is Z[i, b] (state i of point b), with the points as the
-innermost, contiguous axis, and every operation of ``loops.rk4._run_steps`` is written as a
+network, law, inputs and observer (not frozen), or the ``pd``, ``exact`` or ``none``, the same
+dt and number of steps, the same number of reference terms, the same kinds of time-varying
+parameters and disturbance torques, with or without a torque limit and per-step random signals,
+and no other ``uncertainty:``); every parameter may differ, and each point draws its own random
+signals (``sim.batch.run_batch``). The state is Z[i, b] (state i of point b), with the points as
+the innermost, contiguous axis, and every operation of ``loops.rk4._run_steps`` is written as a
 loop over b in the same order of floating-point operations as the scalar loop, so that each
 point's result equals its scalar run to the last bit (``tests/test_batch.py``) and the compiler
 can vectorise across points. Transcendentals (the plant's sine, the RBF's exponential) have
@@ -129,7 +129,9 @@ V, NORM = 21, 22  # MODEL_NEURAL: the motor acceleration asked for, 1 / (1 + phi
 # motor-acceleration units, the targets y1, y2, m^2, eps, a Coulomb term's velocity scale
 IN1, IN2, A_NOM, B_NOM, J_USED, N2A, Y1, Y2, M2, EPS, VC = range(23, 34)
 N_TMP = 34
-NEURAL, PD, MODEL_NEURAL = 0, 1, 2  # BatchParams.law
+# BatchParams.law (and ChainBatchParams.law): controllers.neural (the paper's), pd,
+# model_neural, none (tau = 0), exact (backstepping with the true model)
+NEURAL, PD, MODEL_NEURAL, NONE, EXACT = range(5)
 # rows of BatchParams.mn: ``controllers.model_neural.ModelNeuralCtl``'s b0, c0, k0, J0, sigma,
 # tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, its 4 input scales, lam, beta, p0, lo, v0
 # and ratio
@@ -195,6 +197,11 @@ def batch_rhs(
                 X[i, b] = Z[i, b]
     if P.law == PD:
         batch_pd(X, Rs, P, T)
+    elif P.law == EXACT:
+        batch_exact(X, Rs, P, T)
+    elif P.law == NONE:
+        for b in range(B):
+            T[TAU, b] = 0.0
     elif P.law == MODEL_NEURAL:
         batch_model_neural(X, Z, Rs, P, W, dZ)
     else:
@@ -227,6 +234,44 @@ def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
         th2 = q2 + (D * q4 + mgl * (cq * q2 - sq * q1 * q1)) / k
         tau_ff = P.J[b] * th2 - k * (q - th)
         T[TAU, b] = tau_ff + P.kp[b] * (th - X[2, b]) + P.kd[b] * (th1 - X[3, b])
+
+
+@jit_inline
+def batch_exact(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> None:
+    """T[TAU]: ``controllers.exact.exact_law`` per point from the measured state X, with its
+    plant section's model (the nominal plant, as ``simulation.exact_part`` builds it)."""
+    B = np.uint64(X.shape[1])
+    for b in range(B):  # the law's sin x1 and cos x1, libm calls in a loop of their own
+        T[SQ, b] = np.sin(X[0, b])
+        T[CQ, b] = np.cos(X[0, b])
+    for b in range(B):
+        k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
+        x1, x2, x3, x4 = X[0, b], X[1, b], X[2, b], X[3, b]
+        r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
+        bk = P.k[b] / P.D[b]
+        cc = P.m[b] * P.g[b] * P.l[b] / P.D[b]
+        s1, c1 = T[SQ, b], T[CQ, b]
+        E1x = -x3 - cc * s1 - bk * (x1 - x3)
+        dE1 = -x4 - cc * c1 * x2 - bk * (x2 - x4)
+        e1 = x1 - r0
+        x2d = r1 - k1 * e1
+        e2 = x2 - x2d
+        x2d_dot = r2 - k1 * (x2 - r1)
+        x3d = -E1x + x2d_dot - k2 * e2 - e1
+        e3 = x3 - x3d
+        Delta1 = r3 - k1 * (x3 - r2) - k2 * (x3 - x2d_dot) - x2 + r1
+        Delta2 = dE1 + (k1 + k2) * E1x
+        x4d = Delta1 - Delta2 - k3 * e3 - e2
+        e4 = x4 - x4d
+        dx2 = x3 + E1x
+        dx2d_dot = r3 - k1 * (dx2 - r2)
+        dDelta1 = r4 - k1 * (x4 - r3) - k2 * (x4 - dx2d_dot) - dx2 + r2
+        R = cc * s1 * x2 * x2 - cc * c1 * dx2 - bk * dx2
+        de2 = dx2 - x2d_dot
+        de3 = x4 - (Delta1 - Delta2)
+        rest = R - dDelta1 + (k1 + k2) * dE1 + k3 * de3 + de2
+        dx4_des = (-k4 * e4 - e3 - rest) / bk
+        T[TAU, b] = P.J[b] * (dx4_des - P.k[b] / P.J[b] * (x1 - x3))  # plant.E2
 
 
 @jit_inline
@@ -545,7 +590,7 @@ def batch_plant(
     of ``uncertainty.torques_at``) and the parameters of ``uncertainty.plant_at``."""
     B = np.uint64(Z.shape[1])
     T = W.tmp
-    if P.law == MODEL_NEURAL and not P.held:  # the law's sin x1 of the same x1: the same bits
+    if (P.law == MODEL_NEURAL or P.law == EXACT) and not P.held:  # the law's sin x1: the same
         for b in range(B):
             T[SIN, b] = T[SQ, b]
     else:

@@ -48,8 +48,6 @@ from fjm_cli.loops.rk4 import ERROR_BOUND
 from fjm_cli.plants import chain as ch
 from fjm_cli.plants.uncertainty import STEP
 
-NONE = 3  # ChainBatchParams.law: tau = 0 (``controllers.chain.NoChainCtl``); else NEURAL
-
 
 class ChainBatchParams(NamedTuple):
     """Per-point parameters, the points as the last axis unless said otherwise. The

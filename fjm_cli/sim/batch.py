@@ -8,10 +8,13 @@ from typing import Any
 import numpy as np
 
 from fjm_cli.controllers.chain import NeuralChainCtl, PDChainCtl
+from fjm_cli.controllers.exact import ExactCtl
 from fjm_cli.controllers.model_neural import PREDICTION_ERROR, REFERENCE_INPUTS, ModelNeuralCtl
+from fjm_cli.controllers.none import NoCtl
 from fjm_cli.controllers.pd import PDCtl
 from fjm_cli.core import metrics as mt
 from fjm_cli.io.config import (
+    ExactController,
     Experiment,
     ModelNeuralController,
     MultisineReference,
@@ -24,8 +27,10 @@ from fjm_cli.io.config import (
 from fjm_cli.loops import batched as bl
 from fjm_cli.loops import batched_chain as bc
 from fjm_cli.loops.batched import (
+    EXACT,
     MODEL_NEURAL,
     NEURAL,
+    NONE,
     PD,
     BatchParams,
     batch_run,
@@ -126,7 +131,9 @@ def batch_key(exp: Experiment) -> tuple | None:
         return _chain_key(exp)
     if not (isinstance(exp.plant, PlantConfig) and kinds.get(c.kind).batched):
         return None
-    assert isinstance(c, NeuralController | PDController | ModelNeuralController)
+    assert isinstance(
+        c, NeuralController | PDController | ModelNeuralController | ExactController | NoController
+    )
     if not _set_leaves_read(exp):
         return None
     unc = exp.uncertainty
@@ -136,8 +143,8 @@ def batch_key(exp: Experiment) -> tuple | None:
     if unc.actuator is not None and unc.actuator.max_rate is not None:
         return None  # the rate limiter holds a torque per step: scalar only
     terms = 1 if isinstance(r, SineReference) else len(r.terms)
-    if isinstance(c, PDController):
-        size: tuple = ("pd", 0)
+    if isinstance(c, PDController | ExactController | NoController):
+        size: tuple = (c.kind, 0)
     else:
         a = c.approximator
         size = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
@@ -213,9 +220,11 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         return np.ascontiguousarray([f(e, lp) for e, lp in zip(exps, loops, strict=True)])
 
     c0 = loops[0].ctrl
-    pd = isinstance(c0, PDCtl)  # batch_key admits it, the neural and the model-neural kinds
     mn = isinstance(c0, ModelNeuralCtl)
-    law = PD if pd else MODEL_NEURAL if mn else NEURAL
+    law = {PDCtl: PD, ModelNeuralCtl: MODEL_NEURAL, ExactCtl: EXACT, NoCtl: NONE}.get(
+        type(c0), NEURAL
+    )  # the kinds batch_key admits
+    netless = law in (PD, EXACT, NONE)
 
     def ctrl(f, laws=(NEURAL, MODEL_NEURAL)) -> np.ndarray:
         """A controller parameter per point, for the laws that have it (zeros for the rest)."""
@@ -241,7 +250,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
     terms = np.stack([lp.ref.terms for lp in loops], axis=-1)  # (T, 3, B)
     rot = np.stack([ap_rot(lp.ref.terms, dt) for lp in loops], axis=-1)  # (T, 2, B)
     centers = (
-        np.zeros((0, 4, len(exps))) if pd else np.stack([lp.ctrl.centers for lp in loops], axis=-1)
+        np.zeros((0, 4, len(exps)))
+        if netless
+        else np.stack([lp.ctrl.centers for lp in loops], axis=-1)
     )  # (nb, 4, B) or (0, 4, B)
     P = BatchParams(
         col(lambda e, lp: lp.model.plant.link_inertia),
@@ -250,10 +261,10 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         col(lambda e, lp: lp.model.plant.com_distance),
         col(lambda e, lp: lp.model.plant.gravity),
         col(lambda e, lp: lp.model.plant.stiffness),
-        ctrl(lambda c: c.gains.k1),
-        ctrl(lambda c: c.gains.k2),
-        ctrl(lambda c: c.gains.k3),
-        ctrl(lambda c: c.gains.k4),
+        ctrl(lambda c: c.gains.k1, (NEURAL, MODEL_NEURAL, EXACT)),
+        ctrl(lambda c: c.gains.k2, (NEURAL, MODEL_NEURAL, EXACT)),
+        ctrl(lambda c: c.gains.k3, (NEURAL, MODEL_NEURAL, EXACT)),
+        ctrl(lambda c: c.gains.k4, (NEURAL, MODEL_NEURAL, EXACT)),
         gamma(1),
         gamma(2),
         adapt("gamma3"),
@@ -271,9 +282,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         col(lambda e, lp: e.simulation.divergence_bound),
         col(lambda e, lp: _error_bound(e)),
         shared_ref,
-        0 if pd else int(c0.net_kind),
-        0 if pd else int(c0.order),
-        0 if pd else int(c0.nb),
+        0 if netless else int(c0.net_kind),
+        0 if netless else int(c0.order),
+        0 if netless else int(c0.nb),
         np.ascontiguousarray(centers),
         ctrl(lambda c: c.width),
         np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
@@ -372,7 +383,7 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         adapt("eta"),
         adapt("alpha_min"),
         adapt("floor_rate"),
-        NEURAL if neural else PD if pd else bc.NONE,
+        NEURAL if neural else PD if pd else NONE,
         pd_gain("kp"),
         pd_gain("kd"),
         pd and shared_ref and same_links,
