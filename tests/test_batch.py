@@ -376,6 +376,19 @@ def chain_varied(
         elif control == "pd":
             e["controller"] = {"kind": "pd", "kp": float(rng.uniform(50.0, 150.0)),
                                "kd": float(rng.uniform(5.0, 30.0))}  # fmt: skip
+        elif control == "model-neural":  # configs/chain/2link-model-neural's, drawn
+            e["controller"] = {
+                "kind": "model-neural",
+                "gains": {f"k{j}": float(rng.uniform(1.0, 3.0)) for j in (1, 2, 3, 4)},
+                "approximator": {"kind": "rbf", "nodes": 3} if refs
+                                else {"kind": "chebyshev", "order": 3},
+                "input_scales": [float(rng.uniform(0.3, 0.7)), 0.5, 0.5, 2.0],
+                "adaptation": {"gamma": [float(rng.uniform(100.0, 400.0)), 250.0],
+                               "sigma": float(rng.uniform(0.05, 0.4))},
+                "filter_time": float(rng.uniform(0.005, 0.02)),
+                "adaptive_inertia": {"gain": float(rng.uniform(1.0, 20.0)), "lower": 0.45,
+                                     "upper": 0.55} if i % 2 else None,
+            }  # fmt: skip
         else:
             e["controller"] = {"kind": "none"}
         if refs:
@@ -421,10 +434,12 @@ def chain_varied(
      (2, "neural", True, True, False, False), (3, "neural", False, True, False, False),
      (3, "none", True, False, False, False), (2, "pd", False, False, False, False),
      (3, "pd", True, True, False, False), (2, "neural", False, False, True, False),
-     (2, "pd", False, True, True, True), (3, "neural", True, False, False, True)],
+     (2, "pd", False, True, True, True), (3, "neural", True, False, False, True),
+     (2, "model-neural", False, False, False, False), (3, "model-neural", True, True, True, True)],
     ids=["2link-cnn", "2link-none-torques", "2link-rbf-refs-torques", "3link-cnn-torques",
          "3link-none-refs", "2link-pd", "3link-pd-refs-torques", "2link-cnn-varying-links",
-         "2link-pd-everything", "3link-rbf-refs-noise-random"],
+         "2link-pd-everything", "3link-rbf-refs-noise-random", "2link-model-neural",
+         "3link-model-neural-rbf-everything"],
 )  # fmt: skip
 def test_chain_points_are_their_scalar_runs_to_the_last_bit(
     links, control, refs, torques, drift, held
@@ -464,7 +479,8 @@ def test_run_many_batches_what_it_can_and_runs_the_rest_alone():
         {
             "plant": {"kind": "chain", "links": [{"mass": 1.0, "length": 1.0, "com_distance": 0.5,
                       "inertia": 0.1, "stiffness": 100.0, "motor_inertia": 0.5}]},
-            "controller": {"kind": "model-neural"},  # the chain's batched loop has no such law
+            "controller": {"kind": "model-neural"},
+            "uncertainty": {"friction": {"link": {"viscous": 0.01}}},  # the scalar loop only
             "simulation": {"duration": 0.5, "steady_state_from": 0.1},
         }
     )  # fmt: skip

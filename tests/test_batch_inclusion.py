@@ -55,9 +55,9 @@ def model_neural_fields(draw) -> dict:
 
 @st.composite
 def chain_experiments(draw) -> dict:
-    """A short two-link chain with a random selection of fields set: no control, the paper's
-    controller per joint and the PD are batched (``loops.batched_chain``) unless a field they
-    do not read is set; model-neural runs scalar."""
+    """A short two-link chain with a random selection of fields set: every kind it runs is
+    batched (``loops.batched_chain``) unless a field the batch does not read is set (friction,
+    a rate limit, frozen weights)."""
     link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1,
             "stiffness": 100.0, "motor_inertia": 0.5}  # fmt: skip
     links = [dict(link), dict(link)]
@@ -85,6 +85,8 @@ def chain_experiments(draw) -> dict:
             c["approximator"] = {"kind": "rbf", "nodes": 3}
         if draw(st.integers(0, 4)) == 0:  # frozen weights run scalar
             c["adaptation"] = {"frozen": True}
+    elif kind == "model-neural" and draw(st.booleans()):
+        c["adaptive_inertia"] = {"gain": draw(st.floats(0.5, 5.0)), "lower": 0.3, "upper": 0.8}
     elif kind == "pd":
         c["kp"] = 10.0
     exp["controller"] = c
@@ -265,14 +267,16 @@ def test_inclusion_decides_what_is_batched_on_a_chain() -> None:
     ):
         key = batch_key(validate(batched))
         assert key is not None and key[0] == "chain", batched
-    keys = {batch_key(validate(chain(controller={"kind": k}))) for k in ("neural", "none", "pd")}
-    assert len(keys) == 3
+    kinds = ("neural", "none", "pd", "model-neural")
+    keys = {batch_key(validate(chain(controller={"kind": k}))) for k in kinds}
+    assert len(keys) == len(kinds)
     # the same terms on another link: another structure, another batch
     first = chain(uncertainty={"links": [{"parameters": drift}, {}]})
     second = chain(uncertainty={"links": [{}, {"parameters": drift}]})
     assert batch_key(validate(first)) != batch_key(validate(second))
+    assert batch_key(validate(chain(controller={"kind": "model-neural"})))[0] == "chain"
     for unread in (
-        chain(controller={"kind": "model-neural"}),
+        chain(controller={"kind": "model-neural", "adaptation": {"frozen": True}}),
         chain(controller={"adaptation": {"frozen": True}}),
         chain(uncertainty={"actuator": {"max_rate": 5.0}}),
         chain(uncertainty={"friction": friction}),

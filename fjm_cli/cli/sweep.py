@@ -59,9 +59,9 @@ def sweep(
         typer.Option(
             min=1,
             help="Points per unit of work (default: chosen, up to 64, at least two units per job). "
-            "Single-link points of the paper controller, model-neural or the PD, and chain "
-            "points with no control or the paper controller per joint, that share their "
-            "structure run in one vectorised loop, up to 128 of the unit's points at once "
+            "Points of the paper controller, model-neural, the PD, exact (single link) or none, "
+            "on the single link or a chain, that share their structure run in one vectorised "
+            "loop, up to 128 of the unit's points at once "
             "(docs/speed.md says which); 1 runs them one by one. "
             "The results are the same to the last bit.",
         ),

@@ -1,6 +1,6 @@
 """Many sweep points of the n-link chain in one loop: no control, the paper's controller per
-joint (``controllers.chain.NeuralChainCtl``) or the PD with rigid-model feed-forward
-(``PDChainCtl``), vectorised across points.
+joint (``controllers.chain.NeuralChainCtl``), the PD with rigid-model feed-forward
+(``PDChainCtl``) or model-neural per joint (``ModelNeuralChainCtl``), vectorised across points.
 
 The chain's family of the batched loop (``loops.batched.batch_loop``): the same RK4 skeleton,
 lane bookkeeping and compaction as the single link, with the chain's parts below. A batch holds
@@ -18,8 +18,9 @@ scalar run to the last bit (``tests/test_batch.py``). The paper's law per joint 
 link's batched law (``loops.batched.batch_neural``) on the joint's measured state and its own
 network states. The chain's sines and cosines have loops of their own (libm calls), so that the
 arithmetic around them vectorises. The PD's jets of the inverse dynamics are computed a lane at
-a time (once for all when every point has the same references and links). Friction, a rate
-limit and the model-neural controller run scalar (``sim.batch.batch_key`` refuses them).
+a time (once for all when every point has the same references and links); model-neural calls
+``controllers.model_neural_steps`` itself for each point. Friction, a rate limit and frozen
+weights run scalar (``sim.batch.batch_key`` refuses them).
 """
 
 from __future__ import annotations
@@ -28,17 +29,21 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fjm_cli.controllers.backstepping import Gains
 from fjm_cli.controllers.chain import jet_mul, jet_sincos
+from fjm_cli.controllers.model_neural import model_neural_steps
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.jit import jit_inline
 from fjm_cli.loops.batched import (
     E1,
+    MODEL_NEURAL,
     N_TMP,
     NEURAL,
     OK,
     PD,
     TAU,
     batch_accumulate,
+    batch_basis,
     batch_loop,
     batch_neural,
     batch_term,
@@ -89,6 +94,15 @@ class ChainBatchParams(NamedTuple):
     dist_ch: np.ndarray  # (r,) int64: its channel (0 link, 1 motor)
     dist_kind: np.ndarray  # (r,) int64: SINE or STEP
     dist_abc: np.ndarray  # (r, 3, B) its a, b, c per point [N m]
+    mn_D0: np.ndarray  # (n, B) MODEL_NEURAL: M_ii(0) of the nominal model [kg m^2]
+    mn_gb: np.ndarray  # (n, B) g beta_j of the nominal model [N m]
+    mn_scales: np.ndarray  # (4, B) the networks' input scales
+    sigma: np.ndarray  # (B,) MODEL_NEURAL: the weights' leakage
+    tf: np.ndarray  # (B,) the residual filters' time constant [s]
+    adapt_J: np.ndarray  # (B,) 1.0: the motor inertia adapts
+    J_gain: np.ndarray
+    J_min: np.ndarray
+    J_max: np.ndarray
     term_which: np.ndarray  # (p,) int64: the link parameter of each time-varying term
     term_link: np.ndarray  # (p,) int64: its link
     term_kind: np.ndarray  # (p,) int64: DRIFT, STEP or RAMP
@@ -134,6 +148,12 @@ class ChainBatchWork(NamedTuple):
     beta: np.ndarray  # (n, B)
     jets: np.ndarray  # (4, n, 3, B) PD: ``controllers.chain.inverse_dynamics_jets``'s
     H: np.ndarray  # (rows, 6n, B) the held signals of steps k_start.. (``HeldStream`` columns)
+    a0: np.ndarray  # (4n, B) MODEL_NEURAL: the nominal model's rates at the measured state
+    U: np.ndarray  # (4, B) a joint's network inputs
+    phin: np.ndarray  # (n, nb, B) each joint's basis
+    jl: np.ndarray  # (N_JL, n, B) the law's values per joint
+    cn: np.ndarray  # (n, B) cos of the absolute angles
+    zero: np.ndarray  # (n, B) zeros: no torque in the nominal model's prediction
 
 
 # ChainBatchParams fields shared by every point
@@ -209,11 +229,14 @@ def chain_batch_torques(
 
 
 @jit_inline
-def chain_batch_plant(Z: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ) -> None:
-    """dZ[0:4n]: ``plants.chain.chain_rhs`` per point with the links in effect W.links (and
-    their coefficients W.mu, W.beta), under the applied torques W.tau, W.d_link, W.d_motor."""
+def chain_dynamics(
+    Z: np.ndarray, L: np.ndarray, mu: np.ndarray, beta: np.ndarray, gravity: np.ndarray,
+    tau: np.ndarray, d_link: np.ndarray, d_motor: np.ndarray, W: ChainBatchWork, dZ,
+) -> None:  # fmt: skip
+    """dZ[0:4n]: ``plants.chain.chain_rhs`` per point at the state Z[0:4n] with the links L
+    (6, n, B) and their coefficients mu, beta, under the torques tau, d_link, d_motor (n, B);
+    W.ph, W.dph and W.sn keep the absolute angles, rates and the angles' sines."""
     B = np.uint64(Z.shape[1])
-    L, mu, beta = W.links, W.mu, W.beta
     n = L.shape[1]
     M, h, ph, dph = W.M, W.h, W.ph, W.dph
     for b in range(B):  # absolute: phi = T q and phi' = T q', running sums from 0.0
@@ -234,7 +257,7 @@ def chain_batch_plant(Z: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ)
     for j in range(n):
         for b in range(B):
             M[j, j, b] = mu[j, j, b] + L[ch.INERTIA, j, b]
-            h[j, b] = P.gravity[b] * beta[j, b] * W.sn[j, b]
+            h[j, b] = gravity[b] * beta[j, b] * W.sn[j, b]
     for j in range(n):
         for k in range(j + 1, n):
             for b in range(B):
@@ -257,10 +280,10 @@ def chain_batch_plant(Z: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ)
     for i in range(n):
         for b in range(B):
             spring = L[ch.STIFFNESS, i, b] * (Z[4 * i, b] - Z[4 * i + 2, b])
-            h[i, b] = W.d_link[i, b] - h[i, b] - spring
+            h[i, b] = d_link[i, b] - h[i, b] - spring
             dZ[4 * i, b] = Z[4 * i + 1, b]
             dZ[4 * i + 2, b] = Z[4 * i + 3, b]
-            dZ[4 * i + 3, b] = (W.tau[i, b] + W.d_motor[i, b] + spring) / L[ch.MOTOR_INERTIA, i, b]
+            dZ[4 * i + 3, b] = (tau[i, b] + d_motor[i, b] + spring) / L[ch.MOTOR_INERTIA, i, b]
     # ldl_solve: each running sum of the scalar code kept in place (the same roundings)
     for j in range(n):
         for k in range(j):
@@ -311,8 +334,13 @@ def chain_batch_rhs(
     size = 3 * P.nb + 1
     if P.law == PD:
         chain_batch_jets(Rs, P, W)
+    elif P.law == MODEL_NEURAL:
+        chain_batch_model_neural(X, Z, Rs, P, W, dZ)
     for i in range(n):
-        if P.law == NEURAL:  # controllers.chain.neural_chain_control
+        if P.law == MODEL_NEURAL:
+            for b in range(B):
+                T[TAU, b] = W.jl[JL_TAU, i, b]
+        elif P.law == NEURAL:  # controllers.chain.neural_chain_control
             for j in range(4):
                 for b in range(B):
                     W.xj[j, b] = X[4 * i + j, b]
@@ -335,7 +363,110 @@ def chain_batch_rhs(
             W.tau[i, b] = min(P.max_torque[i, b], max(-P.max_torque[i, b], T[TAU, b]))
     if P.term_kind.shape[0] > 0:
         chain_batch_links(t, t_step, P, W)
-    chain_batch_plant(Z, P, W, dZ)
+    chain_dynamics(Z, W.links, W.mu, W.beta, P.gravity, W.tau, W.d_link, W.d_motor, W, dZ)
+
+
+# rows of ChainBatchWork.jl: the model-neural law's values per joint
+JL_N1, JL_N2, JL_PP, JL_G, JL_A, JL_IN1, JL_AHAT, JL_TAU, JL_G0, JL_G1, JL_G2 = range(11)
+JL_DDPHI, JL_E2, JL_E4, JL_NORM = range(11, 15)
+N_JL = 15
+
+
+@jit_inline
+def chain_batch_model_neural(
+    X: np.ndarray, Z: np.ndarray, Rs: np.ndarray, P: ChainBatchParams, W: ChainBatchWork, dZ
+) -> None:  # fmt: skip
+    """W.jl[JL_TAU] and the controller's rates: ``controllers.chain.model_neural_chain_law``
+    and ``model_neural_chain_control`` per point (the tracking law on the state's inputs;
+    ``sim.batch`` batches no frozen weights): the nominal chain's link accelerations at the
+    measured state, each joint's networks and residual filters, the model-neural steps
+    (``controllers.model_neural_steps`` itself, called per point) and ``model_neural_rates``."""
+    B = np.uint64(Z.shape[1])
+    n, nb = P.links.shape[1], P.nb
+    size = 2 * nb + 4
+    jl, ph, dph, sn, cn = W.jl, W.ph, W.dph, W.sn, W.cn
+    # the nominal model's rates at xm with no torque (chain_rhs with c.zero)
+    chain_dynamics(X, P.links, P.mu, P.beta, P.gravity, W.zero, W.zero, W.zero, W, W.a0)
+    for i in range(n):  # the first pass over the joints
+        o = 4 * n + i * size
+        phi = W.phin[i]
+        for j in range(4):  # tanh(x / s), each a loop of its own
+            for b in range(B):
+                W.U[j, b] = np.tanh(X[4 * i + j, b] / P.mn_scales[j, b])
+        batch_basis(W.U, P, phi)
+        for b in range(B):
+            jl[JL_PP, i, b] = 0.0
+            jl[JL_G, i, b] = 0.0
+            jl[JL_N1, i, b] = 0.0
+            jl[JL_N2, i, b] = 0.0
+        for j in range(nb):
+            for b in range(B):
+                jl[JL_PP, i, b] += phi[j, b] * phi[j, b]
+        for j in range(i, n):
+            for b in range(B):
+                jl[JL_G, i, b] += P.mn_gb[j, b] * sn[j, b]
+        for j in range(nb):  # common.dot_at
+            for b in range(B):
+                jl[JL_N1, i, b] += Z[o + j, b] * phi[j, b]
+                jl[JL_N2, i, b] += Z[o + nb + j, b] * phi[j, b]
+        for b in range(B):
+            D0 = P.mn_D0[i, b]
+            b0 = P.links[ch.STIFFNESS, i, b] / D0
+            A = b0 * (X[4 * i + 2, b] - X[4 * i, b]) - jl[JL_G, i, b] / D0
+            jl[JL_A, i, b] = A
+            jl[JL_IN1, i, b] = jl[JL_N1, i, b] + (W.a0[4 * i + 1, b] - A)
+            jl[JL_AHAT, i, b] = A + Z[o + 2 * nb, b]
+    for j in range(n):  # the cosines of the absolute angles (their sines are W.sn)
+        for b in range(B):
+            cn[j, b] = np.cos(ph[j, b])
+    for i in range(n):  # the second pass: the law and the rates of joint i
+        o = 4 * n + i * size
+        f = o + 2 * nb
+        for b in range(B):
+            jl[JL_G0, i, b] = 0.0
+            jl[JL_G1, i, b] = 0.0
+            jl[JL_G2, i, b] = 0.0
+            jl[JL_DDPHI, i, b] = 0.0
+        for j in range(n):  # G_i / D0_i and its first two time derivatives
+            for b in range(B):
+                jl[JL_DDPHI, i, b] += jl[JL_AHAT, j, b]
+            if j >= i:
+                for b in range(B):
+                    s, cs, gb, dp = sn[j, b], cn[j, b], P.mn_gb[j, b], dph[j, b]
+                    jl[JL_G0, i, b] += gb * s
+                    jl[JL_G1, i, b] += gb * cs * dp
+                    jl[JL_G2, i, b] += gb * (cs * jl[JL_DDPHI, i, b] - s * dp * dp)
+        for b in range(B):
+            tf, D0 = P.tf[b], P.mn_D0[i, b]
+            f1, df1, f2, J_hat = Z[f, b], Z[f + 1, b], Z[f + 2, b], Z[f + 3, b]
+            ddf1 = (jl[JL_IN1, i, b] - f1 - 2.0 * tf * df1) / (tf * tf)
+            df2 = (jl[JL_N2, i, b] - f2) / tf
+            g0, g1, g2 = jl[JL_G0, i, b] / D0, jl[JL_G1, i, b] / D0, jl[JL_G2, i, b] / D0
+            k0 = P.links[ch.STIFFNESS, i, b]
+            b0 = k0 / D0
+            x1, x2, x3, x4 = X[4 * i, b], X[4 * i + 1, b], X[4 * i + 2, b], X[4 * i + 3, b]
+            r = (Rs[i, 0, b], Rs[i, 1, b], Rs[i, 2, b], Rs[i, 3, b], Rs[i, 4, b])
+            gains = Gains(P.k1[b], P.k2[b], P.k3[b], P.k4[b])
+            v, e2, _, e4, _, _, _, _, _ = model_neural_steps(
+                x1, x2, x3, x4, r, gains, b0, jl[JL_AHAT, i, b], g0, g1, g2, f1, df1, ddf1, f2
+            )
+            J_used = J_hat if P.adapt_J[b] != 0.0 else P.links[ch.MOTOR_INERTIA, i, b]
+            jl[JL_TAU, i, b] = J_used * v - k0 * (x1 - x3)
+            jl[JL_E2, i, b], jl[JL_E4, i, b] = e2, e4
+            jl[JL_NORM, i, b] = 1.0 / (1.0 + jl[JL_PP, i, b])  # model_neural_rates
+            dZ[f, b] = Z[f + 1, b]
+            dZ[f + 1, b] = ddf1
+            dZ[f + 2, b] = df2
+            rate = -P.J_gain[b] * e4 * v  # inertia_rate, its projection a select
+            pinned = ((J_hat <= P.J_min[b]) & (rate < 0.0)) | ((J_hat >= P.J_max[b]) & (rate > 0.0))
+            dZ[f + 3, b] = 0.0 if pinned | (P.adapt_J[b] == 0.0) else rate
+        for j in range(nb):  # dW/dt = Gamma (phi e / (1 + phi'phi) - sigma W)
+            for b in range(B):
+                phi_j, norm, sigma = W.phin[i, j, b], jl[JL_NORM, i, b], P.sigma[b]
+                dZ[o + j, b] = P.gamma1[b] * (phi_j * jl[JL_E2, i, b] * norm - sigma * Z[o + j, b])
+                dZ[o + nb + j, b] = P.gamma2[b] * (
+                    phi_j * jl[JL_E4, i, b] * norm - sigma * Z[o + nb + j, b]
+                )
 
 
 @jit_inline
@@ -473,5 +604,6 @@ def new_chain_work(n: int, nz: int, nb: int, P: ChainBatchParams, held_rows: int
         z(nz), z(nz), z(nz), z(nz), z(3, n, 5), z(nb), z(N_TMP), np.ones(B, dtype=np.int64),
         np.full(B, OK, dtype=np.int64), np.zeros(B, dtype=np.int64), acc, np.zeros(B), z(nz),
         z(4 * n), z(4), z(n), z(n), z(n), z(n, n), z(n), z(n), z(n), z(n), z(n, n), z(n, n),
-        P.links.copy(), P.mu.copy(), P.beta.copy(), z(4, n, 3), z(held_rows, 6 * n),
+        P.links.copy(), P.mu.copy(), P.beta.copy(), z(4, n, 3), z(held_rows, 6 * n), z(4 * n),
+        z(4), z(n, nb), z(N_JL, n), z(n), z(n),
     )  # fmt: skip

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from fjm_cli.controllers.chain import NeuralChainCtl, PDChainCtl
+from fjm_cli.controllers.chain import ModelNeuralChainCtl, NeuralChainCtl, PDChainCtl
 from fjm_cli.controllers.exact import ExactCtl
 from fjm_cli.controllers.model_neural import PREDICTION_ERROR, REFERENCE_INPUTS, ModelNeuralCtl
 from fjm_cli.controllers.none import NoCtl
@@ -175,13 +175,13 @@ def _term_kinds(terms: np.ndarray, joints: np.ndarray) -> tuple:
 
 def _chain_key(exp: Experiment) -> tuple | None:
     """``batch_key`` of a chain (``loops.batched_chain``): no control, the paper's controller
-    per joint or the PD, sine references, time-varying link parameters, deterministic and
-    random torques, noise and a torque limit."""
+    or model-neural per joint or the PD, sine references, time-varying link parameters,
+    deterministic and random torques, noise and a torque limit."""
     c = exp.controller
-    laws = NeuralController | NoController | PDController
+    laws = NeuralController | NoController | PDController | ModelNeuralController
     if not isinstance(c, laws) or not _set_leaves_read(exp):
         return None
-    if isinstance(c, NeuralController) and c.adaptation.frozen:
+    if isinstance(c, NeuralController | ModelNeuralController) and c.adaptation.frozen:
         return None
     unc = exp.uncertainty
     refs = exp.references()
@@ -189,9 +189,9 @@ def _chain_key(exp: Experiment) -> tuple | None:
         return None
     if unc.actuator is not None and unc.actuator.max_rate is not None:
         return None
-    if isinstance(c, NeuralController):
+    if isinstance(c, NeuralController | ModelNeuralController):
         a = c.approximator
-        size: tuple = ("rbf", a.nodes) if a.kind == "rbf" else ("chebyshev", a.order)
+        size: tuple = (c.kind, a.kind, a.nodes if a.kind == "rbf" else a.order)
     else:
         size = (c.kind,)
     lus = unc.links or []
@@ -343,12 +343,24 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
     c0 = loops[0].ctrl
     neural = isinstance(c0, NeuralChainCtl)
     pd = isinstance(c0, PDChainCtl)
+    mn = isinstance(c0, ModelNeuralChainCtl)
+    law = NEURAL if neural else PD if pd else MODEL_NEURAL if mn else NONE
 
-    def ctl(f) -> np.ndarray:  # the paper's law's parameter per point (zeros without control)
-        return stack(lambda e, lp: float(f(lp.ctrl.base))) if neural else np.zeros(B)
+    def net(c: Any) -> Any:  # what holds the gains and the network: the law's NamedTuple
+        return c.base if neural else c
 
-    def adapt(name: str) -> np.ndarray:
-        return ctl(lambda c: getattr(c.adapt, name))
+    def ctl(f, laws=(NEURAL, MODEL_NEURAL)) -> np.ndarray:
+        """A controller parameter per point, for the laws that have it (zeros for the rest)."""
+        return stack(lambda e, lp: f(net(lp.ctrl))) if law in laws else np.zeros(B)
+
+    def adapt(name: str) -> np.ndarray:  # the paper's law's
+        return ctl(lambda c: getattr(c.adapt, name), (NEURAL,))
+
+    def own(name: str, laws: tuple) -> np.ndarray:
+        return ctl(lambda c: getattr(c, name), laws)
+
+    def gamma(i: int) -> np.ndarray:
+        return own(f"gamma{i}", (MODEL_NEURAL,)) if mn else adapt(f"gamma{i}")
 
     terms = stack(lambda e, lp: lp.ref_terms[:, :3])  # (m, 3, B): a, w, phase
     rot = stack(lambda e, lp: lp.model(dt).rot)  # (m, 2, B)
@@ -357,15 +369,17 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         and np.array_equal(lp.ref_offset, loops[0].ref_offset)
         for lp in loops
     )
-    nb = int(c0.base.nb) if neural else 0
-    for lp in loops if pd else ():  # the PD's nominal model is the plant's: the same numbers
-        assert np.array_equal(lp.ctrl.mu, lp.scratch.work.mu)
-        assert np.array_equal(lp.ctrl.beta, lp.scratch.work.beta)
+    nb = int(net(c0).nb) if neural or mn else 0
+    for lp in loops if pd or mn else ():  # the nominal model is the plant's: the same numbers
+        nominal = lp.ctrl if pd else lp.ctrl.work
+        assert np.array_equal(nominal.mu, lp.scratch.work.mu)
+        assert np.array_equal(nominal.beta, lp.scratch.work.beta)
     same_links = all(np.array_equal(lp.plant.links, loops[0].plant.links)
                      and lp.plant.gravity == loops[0].plant.gravity for lp in loops)  # fmt: skip
+    n = exps[0].n_joints
 
-    def pd_gain(name: str) -> np.ndarray:
-        return stack(lambda e, lp: float(getattr(lp.ctrl, name))) if pd else np.zeros(B)
+    def mn_rows(name: str, rows: int) -> np.ndarray:  # MODEL_NEURAL's arrays
+        return stack(lambda e, lp: getattr(lp.ctrl, name)) if mn else np.zeros((rows, B))
 
     P = ChainBatchParams(
         stack(lambda e, lp: lp.plant.links),
@@ -376,21 +390,21 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         ctl(lambda c: c.gains.k2),
         ctl(lambda c: c.gains.k3),
         ctl(lambda c: c.gains.k4),
-        adapt("gamma1"),
-        adapt("gamma2"),
+        gamma(1),
+        gamma(2),
         adapt("gamma3"),
         adapt("leakage"),
         adapt("eta"),
         adapt("alpha_min"),
         adapt("floor_rate"),
-        NEURAL if neural else PD if pd else NONE,
-        pd_gain("kp"),
-        pd_gain("kd"),
+        law,
+        own("kp", (PD,)),
+        own("kd", (PD,)),
         pd and shared_ref and same_links,
-        int(c0.base.net_kind) if neural else 0,
-        int(c0.base.order) if neural else 0,
+        int(net(c0).net_kind) if nb else 0,
+        int(net(c0).order) if nb else 0,
         nb,
-        stack(lambda e, lp: lp.ctrl.base.centers) if neural else np.zeros((0, 4, B)),
+        stack(lambda e, lp: net(lp.ctrl).centers) if nb else np.zeros((0, 4, B)),
         ctl(lambda c: c.width),
         np.ascontiguousarray(terms[:, 0]),
         np.ascontiguousarray(terms[:, 1]),
@@ -404,6 +418,15 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         np.ascontiguousarray(loops[0].torque_terms[:, 0], dtype=np.int64),
         np.ascontiguousarray(loops[0].torque_terms[:, 1], dtype=np.int64),
         stack(lambda e, lp: lp.torque_terms[:, 2:]),
+        mn_rows("D0", n),
+        mn_rows("gb", n),
+        mn_rows("scales", 4),
+        own("sigma", (MODEL_NEURAL,)),
+        own("tf", (MODEL_NEURAL,)),
+        ctl(lambda c: 1.0 if c.adapt_J else 0.0, (MODEL_NEURAL,)),
+        own("J_gain", (MODEL_NEURAL,)),
+        own("J_min", (MODEL_NEURAL,)),
+        own("J_max", (MODEL_NEURAL,)),
         np.ascontiguousarray(loops[0].param_terms[:, 0], dtype=np.int64),
         np.ascontiguousarray(loops[0].param_link, dtype=np.int64),
         np.ascontiguousarray(loops[0].param_terms[:, 1], dtype=np.int64),

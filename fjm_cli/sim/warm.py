@@ -40,8 +40,8 @@ def _kinds() -> dict[str, dict]:
 
 
 KINDS: dict[str, dict] = _kinds()
-BATCH = "batched loop (single link: neural, model-neural, pd)"
-CHAIN_BATCH = "batched chain loop (chain: none, neural)"
+BATCH = "batched loop (single link: neural, model-neural, pd, exact, none)"
+CHAIN_BATCH = "batched chain loop (chain: neural, model-neural, pd, none)"
 BATCHES = {BATCH: "batched", CHAIN_BATCH: "batched-chain"}  # their short names
 
 
