@@ -2,8 +2,9 @@
 
 Sweeps BENCH_SWEEP_POINTS (default 1000) random points of the paper's CNN experiment (gains
 k1..k4 drawn in 1.5..2.0, all bounded), of the PD baseline (kp, kd drawn), of the robust
-study's model-neural CNN (gains and sigma drawn) and a quarter as many of the two-link chain
-with the paper's controller per joint (gains drawn) with a process pool (``BENCH_SWEEP_CASES``
+study's model-neural CNN (gains and sigma drawn), and a quarter as many of the two-link chain
+with the paper's controller per joint (gains drawn), the PD (kp, kd drawn) and model-neural
+(gains and sigma drawn), with a process pool (``BENCH_SWEEP_CASES``
 picks some of them by label), twice each in this run: one point per unit of work (--batch 1,
 the scalar loop) and in batches (the vectorised loop, fjm_cli.loops.batched). Reports
 points/s of both, their ratio, the ratio of the batched sweep to the scalar two-core limit
@@ -64,6 +65,10 @@ CASES = (
     # the paper's design on both joints bounded for 30 s (0.1 diverges at 23.2 s)
     ("2-link chain CNN", ROOT / "configs" / "chain" / "2link-neural.yaml",
      ["controller.gains.*=1.5..2.0"], ["controller.adaptation.leakage=0.2"], 0.25),
+    ("2-link chain PD", ROOT / "configs" / "chain" / "2link-pd.yaml",
+     ["controller.kp=50.0..150.0", "controller.kd=10.0..30.0"], [], 0.25),
+    ("2-link chain model-neural", ROOT / "configs" / "chain" / "2link-model-neural.yaml",
+     ["controller.gains.*=1.5..2.0", "controller.adaptation.sigma=0.1..0.4"], [], 0.25),
 )  # fmt: skip
 
 

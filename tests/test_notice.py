@@ -20,3 +20,35 @@ def test_a_compile_is_announced_once(tmp_path):
     again = subprocess.run([*args, "--out", str(tmp_path / "b")], env=env, capture_output=True,
                            text=True, timeout=600)  # fmt: skip
     assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr
+
+
+def test_a_sweep_says_which_loop_its_workers_compile(tmp_path, monkeypatch, capsys):
+    """Pool workers do not speak: on a terminal the sweep's parent names the loop they compile
+    first (a batched family or the scalar kind), unless the cache holds it; a batch that ran
+    marks its family compiled."""
+    from fjm_cli.io.config import validate
+    from fjm_cli.sim import batch, notice
+
+    markers = {"batched": tmp_path / "b", "batched-chain": tmp_path / "bc"}
+    monkeypatch.setattr(notice, "batch_marker", markers.__getitem__)
+    monkeypatch.setattr(notice, "_marker", lambda exp: tmp_path / "scalar")
+    monkeypatch.delenv("CI", raising=False)
+    link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1, "stiffness": 100.0,
+            "motor_inertia": 0.5}  # fmt: skip
+    sim = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0}
+    chain = validate({"plant": {"kind": "chain", "links": [link, link]}, "simulation": sim})
+    single = validate({"simulation": sim})
+
+    def said(exp, batched: bool) -> str:
+        monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+        notice.announce(exp, batched)
+        return capsys.readouterr().err
+
+    assert "compile the batched-chain loop first" in said(chain, True)
+    assert "compile the chain neural loop first" in said(chain, False)
+    assert "fjm warm" in said(single, True)
+    batch.run_batch([single, single])
+    assert markers["batched"].exists() and not markers["batched-chain"].exists()
+    assert said(single, True) == ""
+    monkeypatch.setenv("CI", "true")  # (and never in CI logs)
+    assert said(chain, True) == ""

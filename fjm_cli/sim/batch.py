@@ -3,6 +3,7 @@ structure, and through ``simulate`` otherwise; the metrics are the same either w
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,7 @@ from fjm_cli.loops.batched import (
 )
 from fjm_cli.loops.batched_chain import ChainBatchParams
 from fjm_cli.plants.chain import LINK_FIELDS
+from fjm_cli.sim import notice
 from fjm_cli.sim.simulation import REASONS, build, build_chain, chain_metrics, simulate
 from fjm_cli.sim.uncertainty import (
     HeldStream,
@@ -475,6 +477,9 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
         for b, point in enumerate(lanes if held else ()):
             W.H[: last - k, :, b] = streams[point].rows(k, last - 1)
         live = run(Z, k, stop, s.n_steps, s.dt, P, W)
+        if k == 0:  # compiled now (or loaded): no notice needs to say it again
+            with contextlib.suppress(OSError):
+                notice.batch_marker("batched-chain" if exps[0].is_chain else "batched").touch()
         k = stop
         if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
             done = np.flatnonzero(W.active == 0)

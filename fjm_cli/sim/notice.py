@@ -16,6 +16,7 @@ ABOUT = {
     "single-link neural": 25, "single-link model-neural": 30, "single-link exact": 10,
     "single-link pd": 10, "single-link none": 10, "single-link plugin": 15,
     "chain neural": 45, "chain model-neural": 60, "chain pd": 40, "chain none": 35,
+    "batched": 55, "batched-chain": 60,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
@@ -56,3 +57,30 @@ def compiling(exp) -> Iterator[None]:
     with contextlib.suppress(OSError):
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.touch()
+
+
+def batch_marker(family: str) -> Path:
+    """The marker of a batched loop (``batched`` or ``batched-chain``, ``fjm warm``'s names)."""
+    from fjm_cli.core import jit as _jit
+
+    return _jit.cache_dir() / f"compiled-{family}"
+
+
+def announce(exp, batched: bool) -> None:
+    """Before a sweep's workers start (they do not speak): on a terminal, say which loop they
+    compile first when the cache does not hold it yet, and that ``fjm warm`` does it ahead."""
+    if not (ENABLED and sys.stderr.isatty() and not os.environ.get("CI")):
+        return
+    name, marker = loop_name(exp), _marker(exp)
+    if batched:
+        from fjm_cli.sim.batch import batch_key
+
+        if batch_key(exp) is not None:
+            name = "batched-chain" if exp.is_chain else "batched"
+            marker = batch_marker(name)
+    if marker.exists():
+        return
+    about = ABOUT.get(name)
+    when = f"once, about {about} s" if about else "once"
+    text = f"the workers compile the {name} loop first ({when}; fjm warm compiles every loop ahead)"
+    print(f"fjm: {text}", file=sys.stderr, flush=True)

@@ -9,7 +9,6 @@ compile time of each kind.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
 import time
@@ -50,12 +49,11 @@ SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 
 
 def _marker(name: str):
     """The file that says the cache holds ``name`` compiled (``fjm_cli.sim.notice``'s)."""
-    from fjm_cli.core import jit as _jit
     from fjm_cli.io.config import validate
     from fjm_cli.sim import notice
 
     if name in BATCHES:
-        return _jit.cache_dir() / f"compiled-{BATCHES[name]}"
+        return notice.batch_marker(BATCHES[name])
     return notice._marker(validate({**KINDS[name], "simulation": SIM}))
 
 
@@ -71,8 +69,6 @@ def compile_kind(name: str) -> tuple[str, float]:
 
         chain = {"plant": {"kind": "chain", "links": [LINK, LINK]}} if name == CHAIN_BATCH else {}
         run_batch([validate({"name": f"p{i}", "simulation": SIM, **chain}) for i in range(2)])
-        with contextlib.suppress(OSError):  # only the next message depends on it
-            _marker(name).touch()
     else:
         from fjm_cli.sim.simulation import simulate
 

@@ -623,6 +623,7 @@ def run_sweep(
     """Run (or continue) a sweep into ``out``: the grid or random points of ``specs``, or the
     given points of ``spec`` (a campaign's draws)."""
     from fjm_cli.io.config import apply_overrides, read_with_overlays
+    from fjm_cli.sim import notice
 
     source = " + ".join([str(base_path), *map(str, overlays or [])])
     raw = apply_overrides(read_with_overlays(base_path, overlays), overrides or [], source)
@@ -663,12 +664,16 @@ def run_sweep(
             task = partial(run_points, base, spec, source=source)
             size = batch or batch_size(n_todo, workers)
             units: Iterator = _batches(iter(todo), size)
+            if n_todo:
+                notice.announce(validate(base, source), batched=size > 1)
 
             def record_unit(ii: list[int], vv: list[tuple], rows: list[dict[str, Any]]) -> None:
                 record_many(list(zip(ii, vv, rows, strict=True)))
         else:  # a trace per point: one point per unit
             task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
             units, record_unit = todo, record
+            if n_todo:
+                notice.announce(validate(base, source), batched=False)
         if executor == "dask":
             _run_dask(units, task, scheduler, record_unit)
         elif workers == 1 or n_todo <= 1:
