@@ -43,5 +43,6 @@ def test_labels_and_flags_come_from_the_registry() -> None:
     assert kinds.label({"controller": {"kind": "neural", "approximator": {"kind": "rbf"}}}) == "rbf"
     assert kinds.label({}) == "chebyshev"
     assert kinds.label({"controller": {"kind": "plugin", "module": "/x/my_law.py"}}) == "my_law"
-    assert [k for k, v in kinds.KINDS.items() if v.batched] == ["neural", "model-neural", "pd"]
+    batched = [k for k, v in kinds.KINDS.items() if v.batched]
+    assert batched == ["neural", "model-neural", "exact", "pd", "none"]  # all but plugins
     assert [k for k, v in kinds.KINDS.items() if v.build_chain is None] == ["exact", "plugin"]
