@@ -33,11 +33,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from fjm_cli.controllers.backstepping import Gains
+from fjm_cli.controllers.exact import ExactCtl, exact_law
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.core.jit import jit_batch, jit_inline
 from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND, OK
+from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.plants.uncertainty import DRIFT, STEP
 
 
@@ -238,40 +241,17 @@ def batch_pd(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> No
 
 @jit_inline
 def batch_exact(X: np.ndarray, Rs: np.ndarray, P: BatchParams, T: np.ndarray) -> None:
-    """T[TAU]: ``controllers.exact.exact_law`` per point from the measured state X, with its
-    plant section's model (the nominal plant, as ``simulation.exact_part`` builds it)."""
-    B = np.uint64(X.shape[1])
-    for b in range(B):  # the law's sin x1 and cos x1, libm calls in a loop of their own
-        T[SQ, b] = np.sin(X[0, b])
-        T[CQ, b] = np.cos(X[0, b])
-    for b in range(B):
-        k1, k2, k3, k4 = P.k1[b], P.k2[b], P.k3[b], P.k4[b]
-        x1, x2, x3, x4 = X[0, b], X[1, b], X[2, b], X[3, b]
-        r0, r1, r2, r3, r4 = Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b]
-        bk = P.k[b] / P.D[b]
-        cc = P.m[b] * P.g[b] * P.l[b] / P.D[b]
-        s1, c1 = T[SQ, b], T[CQ, b]
-        E1x = -x3 - cc * s1 - bk * (x1 - x3)
-        dE1 = -x4 - cc * c1 * x2 - bk * (x2 - x4)
-        e1 = x1 - r0
-        x2d = r1 - k1 * e1
-        e2 = x2 - x2d
-        x2d_dot = r2 - k1 * (x2 - r1)
-        x3d = -E1x + x2d_dot - k2 * e2 - e1
-        e3 = x3 - x3d
-        Delta1 = r3 - k1 * (x3 - r2) - k2 * (x3 - x2d_dot) - x2 + r1
-        Delta2 = dE1 + (k1 + k2) * E1x
-        x4d = Delta1 - Delta2 - k3 * e3 - e2
-        e4 = x4 - x4d
-        dx2 = x3 + E1x
-        dx2d_dot = r3 - k1 * (dx2 - r2)
-        dDelta1 = r4 - k1 * (x4 - r3) - k2 * (x4 - dx2d_dot) - dx2 + r2
-        R = cc * s1 * x2 * x2 - cc * c1 * dx2 - bk * dx2
-        de2 = dx2 - x2d_dot
-        de3 = x4 - (Delta1 - Delta2)
-        rest = R - dDelta1 + (k1 + k2) * dE1 + k3 * de3 + de2
-        dx4_des = (-k4 * e4 - e3 - rest) / bk
-        T[TAU, b] = P.J[b] * (dx4_des - P.k[b] / P.J[b] * (x1 - x3))  # plant.E2
+    """T[TAU]: ``controllers.exact.exact_law`` itself per point, from the measured state X,
+    with its plant section's model (the nominal plant, as ``simulation.exact_part`` builds
+    it): the same function, so the same bits."""
+    for b in range(np.uint64(X.shape[1])):
+        c = ExactCtl(
+            Gains(P.k1[b], P.k2[b], P.k3[b], P.k4[b]),
+            PlantParams(P.D[b], P.J[b], P.m[b], P.l[b], P.g[b], P.k[b]),
+        )
+        xm = (X[0, b], X[1, b], X[2, b], X[3, b])
+        r = (Rs[0, b], Rs[1, b], Rs[2, b], Rs[3, b], Rs[4, b])
+        T[TAU, b] = exact_law(c, xm, r)[0]
 
 
 @jit_inline
@@ -590,7 +570,7 @@ def batch_plant(
     of ``uncertainty.torques_at``) and the parameters of ``uncertainty.plant_at``."""
     B = np.uint64(Z.shape[1])
     T = W.tmp
-    if (P.law == MODEL_NEURAL or P.law == EXACT) and not P.held:  # the law's sin x1: the same
+    if P.law == MODEL_NEURAL and not P.held:  # the law's sin x1 of the same x1: the same bits
         for b in range(B):
             T[SIN, b] = T[SQ, b]
     else:

@@ -213,6 +213,14 @@ def _chain_key(exp: Experiment) -> tuple | None:
             has_held_signals(exp))  # fmt: skip
 
 
+def _law_columns(gain, gamma, adapt) -> list[np.ndarray]:
+    """The per-point fields k1..floor_rate that ``BatchParams`` and ``ChainBatchParams`` share,
+    in their order: ``gain(name)`` a gain, ``gamma(i)`` Gamma_i, ``adapt(name)`` the rest of the
+    paper law's adaptation (zeros for a law without it)."""
+    return [*map(gain, ("k1", "k2", "k3", "k4")), gamma(1), gamma(2),
+            *map(adapt, ("gamma3", "leakage", "eta", "alpha_min", "floor_rate"))]  # fmt: skip
+
+
 def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
     """The batch's parameters and its initial state Z0 (nz, B), from the scalar builder."""
     loops = [build(e, held=False) for e in exps]
@@ -240,6 +248,9 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
             return ctrl(lambda c: c.gamma1 if i == 1 else c.gamma2)
         return adapt(f"gamma{i}")
 
+    def gain(name: str) -> np.ndarray:
+        return ctrl(lambda c: getattr(c.gains, name), (NEURAL, MODEL_NEURAL, EXACT))
+
     shared_ref = all(
         np.array_equal(lp.ref.terms, loops[0].ref.terms) and lp.ref.offset == loops[0].ref.offset
         for lp in loops
@@ -263,17 +274,7 @@ def _params(exps: list[Experiment]) -> tuple[BatchParams, np.ndarray]:
         col(lambda e, lp: lp.model.plant.com_distance),
         col(lambda e, lp: lp.model.plant.gravity),
         col(lambda e, lp: lp.model.plant.stiffness),
-        ctrl(lambda c: c.gains.k1, (NEURAL, MODEL_NEURAL, EXACT)),
-        ctrl(lambda c: c.gains.k2, (NEURAL, MODEL_NEURAL, EXACT)),
-        ctrl(lambda c: c.gains.k3, (NEURAL, MODEL_NEURAL, EXACT)),
-        ctrl(lambda c: c.gains.k4, (NEURAL, MODEL_NEURAL, EXACT)),
-        gamma(1),
-        gamma(2),
-        adapt("gamma3"),
-        adapt("leakage"),
-        adapt("eta"),
-        adapt("alpha_min"),
-        adapt("floor_rate"),
+        *_law_columns(gain, gamma, adapt),
         np.ascontiguousarray(terms[:, 0]),
         np.ascontiguousarray(terms[:, 1]),
         np.ascontiguousarray(terms[:, 2]),
@@ -364,6 +365,9 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
     def gamma(i: int) -> np.ndarray:
         return own(f"gamma{i}", (MODEL_NEURAL,)) if mn else adapt(f"gamma{i}")
 
+    def gain(name: str) -> np.ndarray:
+        return ctl(lambda c: getattr(c.gains, name))
+
     terms = stack(lambda e, lp: lp.ref_terms[:, :3])  # (m, 3, B): a, w, phase
     rot = stack(lambda e, lp: lp.model(dt).rot)  # (m, 2, B)
     shared_ref = all(
@@ -388,17 +392,7 @@ def _chain_params(exps: list[Experiment]) -> tuple[ChainBatchParams, np.ndarray]
         stack(lambda e, lp: lp.plant.gravity),
         stack(lambda e, lp: lp.scratch.work.mu),
         stack(lambda e, lp: lp.scratch.work.beta),
-        ctl(lambda c: c.gains.k1),
-        ctl(lambda c: c.gains.k2),
-        ctl(lambda c: c.gains.k3),
-        ctl(lambda c: c.gains.k4),
-        gamma(1),
-        gamma(2),
-        adapt("gamma3"),
-        adapt("leakage"),
-        adapt("eta"),
-        adapt("alpha_min"),
-        adapt("floor_rate"),
+        *_law_columns(gain, gamma, adapt),
         law,
         own("kp", (PD,)),
         own("kd", (PD,)),
@@ -450,13 +444,11 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
     s = exps[0].simulation
     B = len(exps)
-    if exps[0].is_chain:
-        P, Z = _chain_params(exps)
-    else:
-        P, Z = _params(exps)
+    chain = exps[0].is_chain
+    P, Z = _chain_params(exps) if chain else _params(exps)
     held = P.held
     rows = min(s.n_steps, COMPACT_EVERY) + 1 if held else 0  # of W.H: a chunk and the final row
-    if exps[0].is_chain:
+    if chain:
         n, nz, nb = exps[0].n_joints, Z.shape[0], P.nb
 
         def work(P: Any) -> Any:
@@ -479,7 +471,7 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
         live = run(Z, k, stop, s.n_steps, s.dt, P, W)
         if k == 0:  # compiled now (or loaded): no notice needs to say it again
             with contextlib.suppress(OSError):
-                notice.batch_marker("batched-chain" if exps[0].is_chain else "batched").touch()
+                notice.batch_marker("batched-chain" if chain else "batched").touch()
         k = stop
         if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
             done = np.flatnonzero(W.active == 0)

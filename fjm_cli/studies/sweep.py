@@ -627,7 +627,8 @@ def run_sweep(
 
     source = " + ".join([str(base_path), *map(str, overlays or [])])
     raw = apply_overrides(read_with_overlays(base_path, overlays), overrides or [], source)
-    base = validate(raw, source).to_dict()
+    exp = validate(raw, source)
+    base = exp.to_dict()
     spec = spec or parse_spec(specs, base, random, seed)
     if jobs is not None and jobs < 1:
         raise SweepError(f"--jobs {jobs}: needs at least 1 worker")
@@ -665,7 +666,7 @@ def run_sweep(
             size = batch or batch_size(n_todo, workers)
             units: Iterator = _batches(iter(todo), size)
             if n_todo:
-                notice.announce(validate(base, source), batched=size > 1)
+                notice.announce(exp, batched=size > 1)
 
             def record_unit(ii: list[int], vv: list[tuple], rows: list[dict[str, Any]]) -> None:
                 record_many(list(zip(ii, vv, rows, strict=True)))
@@ -673,7 +674,7 @@ def run_sweep(
             task = partial(run_point, base, spec, source=source, trace_dir=trace_dir)
             units, record_unit = todo, record
             if n_todo:
-                notice.announce(validate(base, source), batched=False)
+                notice.announce(exp, batched=False)
         if executor == "dask":
             _run_dask(units, task, scheduler, record_unit)
         elif workers == 1 or n_todo <= 1:
