@@ -11,7 +11,7 @@ from typer.core import TyperCommand, TyperGroup
 from fjm_cli import __version__
 from fjm_cli.cli.campaign import campaign
 from fjm_cli.cli.collect import collect
-from fjm_cli.cli.common import handle_sigterm, required
+from fjm_cli.cli.common import freeze_at_exit, handle_sigterm, required
 from fjm_cli.cli.compare import compare
 from fjm_cli.cli.export import export
 from fjm_cli.cli.init import init_app
@@ -126,6 +126,7 @@ def main(
 
     os.environ.setdefault("MPLBACKEND", "Agg")  # files, never a window (the API leaves it be)
     handle_sigterm()
+    freeze_at_exit()
 
 
 app.command(cls=_PlainHelp)(required("experiment")(run))
