@@ -50,9 +50,10 @@ def accumulate(acc: np.ndarray, t: float, e: float, tau: float, ss_from: float) 
 @jit
 def error_beyond(acc: np.ndarray, bound: float) -> bool:
     """Whether the largest |e1| so far is beyond ``bound`` (or not finite), for any joint:
-    ``acc`` is one accumulator, or one per joint (a view, so nothing allocates)."""
-    flat = acc.reshape(-1)
-    for j in range(flat.shape[0] // N_ACC):  # noqa: SIM110 (numba: no generator here)
+    ``acc`` is one accumulator, or one per joint (C-ordered: ``flat`` indexes it in place;
+    a ``reshape`` was a helper call at every step)."""
+    flat = acc.flat
+    for j in range(acc.size // N_ACC):  # noqa: SIM110 (numba: no generator here)
         if not flat[j * N_ACC + MAX_E] <= bound:
             return True
     return False
