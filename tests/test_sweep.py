@@ -250,3 +250,17 @@ def test_save_traces_writes_one_trace_per_point(tmp_path):
     assert r.experiment["controller"]["gains"]["k1"] == 2.0
     assert r.metrics["itae"] == pytest.approx(float(rows(out)[1]["itae"]), rel=1e-15)
     assert r.time.size > 2  # a full trace, not just the end points
+
+
+def test_a_pool_workers_warm_up_compiles_no_loop(tmp_path: Path) -> None:
+    """A worker's start-up imports the loops' modules and compiles nothing: the first unit
+    loads the loop it needs (a warm-up run of the default experiment had compiled the single
+    link's neural loop into an empty cache, even for a chain sweep)."""
+    code = "from fjm_cli.studies.sweep import _warm_up; _warm_up()"
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path)}
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
+    assert "fjm_cli.sim.simulation" in subprocess.run(
+        [sys.executable, "-c", code + "; import sys; print(sorted(sys.modules))"],
+        env=env, capture_output=True, text=True, check=True, timeout=300,
+    ).stdout  # fmt: skip
+    assert not list(tmp_path.rglob("*.nbi")), "the warm-up compiled a loop"

@@ -594,14 +594,16 @@ def _exit_with_parent(parent: int, period: float = 0.5) -> None:
 
 
 def _warm_up(parent: int | None = None) -> None:
-    """In a pool worker: exit with the parent, and load the compiled loop (numba cache)."""
+    """In a pool worker: exit with the parent, and import numba and the loops' modules. The
+    first unit loads (or compiles) the loop it needs: a warm-up run of the default experiment
+    had made a chain sweep's workers load, or on an empty cache compile, the single link's
+    neural loop, which they never ran."""
+    import fjm_cli.sim.simulation  # noqa: F401
     from fjm_cli.sim import notice
-    from fjm_cli.sim.simulation import simulate
 
     notice.ENABLED = False  # the parent speaks for its workers
     if parent is not None:
         _exit_with_parent(parent)
-    simulate({"simulation": {"dt": 1e-3, "duration": 0.01, "steady_state_from": 0.0}})
 
 
 def run_sweep(
