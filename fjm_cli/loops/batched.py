@@ -738,11 +738,16 @@ def _batch_steps(
                 arg, out, Rs, ts = Z, K0, W.R[0], t
             else:
                 h_a, h_b = RK4_A[s, s - 1] * dt, RK4_B[s - 1] * dt
-                prev = K0 if s == 1 else Ks
-                for i in range(nz):
-                    for b in range(B):
-                        zn[i, b] += h_b * prev[i, b]
-                        zs[i, b] = Z[i, b] + h_a * prev[i, b]
+                if s == 1:  # zn = Z, then zn += h_b K0 (the scalar loop's), in one pass
+                    for i in range(nz):
+                        for b in range(B):
+                            zn[i, b] = Z[i, b] + h_b * K0[i, b]
+                            zs[i, b] = Z[i, b] + h_a * K0[i, b]
+                else:
+                    for i in range(nz):
+                        for b in range(B):
+                            zn[i, b] += h_b * Ks[i, b]
+                            zs[i, b] = Z[i, b] + h_a * Ks[i, b]
                 arg, out, Rs, ts = zs, Ks, W.R[1] if s < 3 else W.R[2], t + RK4_C[s] * dt
             rhs(ts, t, k - k_start, arg, Rs, P, W, out)
             if s > 0:
@@ -750,9 +755,6 @@ def _batch_steps(
             n_active -= observe(t, k, Z, Rs, P, W)
             if final:
                 break
-            for i in range(nz):
-                for b in range(B):
-                    zn[i, b] = Z[i, b]
         if final:
             break
         h_b = RK4_B[N_STAGES - 1] * dt
