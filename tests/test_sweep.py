@@ -256,11 +256,9 @@ def test_a_pool_workers_warm_up_compiles_no_loop(tmp_path: Path) -> None:
     """A worker's start-up imports the loops' modules and compiles nothing: the first unit
     loads the loop it needs (a warm-up run of the default experiment had compiled the single
     link's neural loop into an empty cache, even for a chain sweep)."""
-    code = "from fjm_cli.studies.sweep import _warm_up; _warm_up()"
+    code = "from fjm_cli.studies.sweep import _warm_up; _warm_up(); import sys; print(*sys.modules)"
     env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path)}
-    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
-    assert "fjm_cli.sim.simulation" in subprocess.run(
-        [sys.executable, "-c", code + "; import sys; print(sorted(sys.modules))"],
-        env=env, capture_output=True, text=True, check=True, timeout=300,
-    ).stdout  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=300).stdout  # fmt: skip
+    assert "fjm_cli.sim.simulation" in out.split()  # it did import the loops' modules
     assert not list(tmp_path.rglob("*.nbi")), "the warm-up compiled a loop"
