@@ -136,19 +136,15 @@ def handle_sigterm() -> None:
         signal.signal(signal.SIGTERM, _on_sigterm)
 
 
-_FREEZE_AT_EXIT: list[bool] = []
-
-
 def freeze_at_exit() -> None:
     """Freeze what is alive when the command ends (``gc.freeze``), so that the interpreter's
     last collections at exit skip it: numba's object graph made the exit of a warm `fjm run`
     take 0.4-0.6 s (docs/speed.md). Only the CLI's process: its memory goes with it."""
-    if not _FREEZE_AT_EXIT:
-        import atexit
-        import gc
+    import atexit
+    import gc
 
-        atexit.register(gc.freeze)
-        _FREEZE_AT_EXIT.append(True)
+    atexit.unregister(gc.freeze)  # once, however many commands one process runs (tests)
+    atexit.register(gc.freeze)
 
 
 def environment_message(err: OSError) -> str:
