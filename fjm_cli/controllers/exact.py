@@ -8,13 +8,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-
 from fjm_cli.controllers.backstepping import (
     Gains,
 )
 from fjm_cli.controllers.dispatch import register
 from fjm_cli.core.jit import jit, jit_inline
+from fjm_cli.core.trig import fsincos
 from fjm_cli.plants.single_link import E2, PlantParams
 
 
@@ -42,7 +41,7 @@ def exact_law(c: ExactCtl, xm, r) -> tuple[float, float, float, float, float, fl
     x1, x2, x3, x4 = xm[0], xm[1], xm[2], xm[3]
     b = p.stiffness / p.link_inertia  # [1/s^2]
     cc = p.mass * p.gravity * p.com_distance / p.link_inertia  # [1/s^2]
-    s1, c1 = np.sin(x1), np.cos(x1)
+    s1, c1 = fsincos(x1)
     E1x = -x3 - cc * s1 - b * (x1 - x3)  # (2): dx2/dt = x3 + E1
     dE1 = -x4 - cc * c1 * x2 - b * (x2 - x4)
     e1 = x1 - r[0]

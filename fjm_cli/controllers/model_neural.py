@@ -20,6 +20,7 @@ from fjm_cli.controllers.common import dot_at, norm_at
 from fjm_cli.controllers.dispatch import register
 from fjm_cli.core.approximators import N_INPUTS, basis, reference_basis
 from fjm_cli.core.jit import jit, jit_inline
+from fjm_cli.core.trig import fsin, fsincos
 
 TRACKING, PREDICTION_ERROR = 0, 1  # adaptation.law
 STATE_INPUTS, REFERENCE_INPUTS = 0, 1  # network_inputs
@@ -187,7 +188,7 @@ def model_neural_law(c: ModelNeuralCtl, z, xm, r) -> ModelNeuralLaw:
         pp += c.phi[j] * c.phi[j]
     f1, df1, f2, J_hat = z[o], z[o + 1], z[o + 2], z[o + 3]
     x1, x2, x3, x4 = xm[0], xm[1], xm[2], xm[3]
-    s1, c1 = np.sin(x1), np.cos(x1)
+    s1, c1 = fsincos(x1)
     A = b0 * (x3 - x1) - c0 * s1
     # the filters' inputs: n1 and n2 as they are for the tracking law (its bits unchanged)
     in1, in2 = n1, n2
@@ -364,9 +365,9 @@ def model_neural_record(c: ModelNeuralCtl, z, dz, xm, r, p, tau, d_link, d_motor
     x1, x3 = z[0], z[2]
     # the residuals the networks should learn, from the true plant (eq. 1) and its model
     a_true = (
-        d_link - p.mass * p.gravity * p.com_distance * np.sin(x1) - p.stiffness * (x1 - x3)
+        d_link - p.mass * p.gravity * p.com_distance * fsin(x1) - p.stiffness * (x1 - x3)
     ) / p.link_inertia
-    f1_true = a_true - (c.b0 * (x3 - x1) - c.c0 * np.sin(x1))
+    f1_true = a_true - (c.b0 * (x3 - x1) - c.c0 * fsin(x1))
     J_used = z[o + 3] if c.adapt_J else c.J0
     dx4_true = (p.stiffness * (x1 - x3) + tau + d_motor) / p.motor_inertia
     f2_true = c.b0 * (dx4_true - (c.k0 * (x1 - x3) + tau) / J_used)  # in e4's units

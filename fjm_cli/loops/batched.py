@@ -39,6 +39,7 @@ from fjm_cli.core import metrics as mt
 from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.core.jit import jit_batch, jit_inline
+from fjm_cli.core.trig import cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND, OK
 from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.plants.uncertainty import DRIFT, STEP
@@ -416,9 +417,10 @@ def batch_model_neural(
             T[E1H, b] += Z[o1 + j, b] * phi[j, b]
             T[D2H, b] += Z[o2 + j, b] * phi[j, b]
             T[E2H, b] += phi[j, b] * phi[j, b]
-    for b in range(B):
-        T[SQ, b] = np.sin(X[0, b])
-        T[CQ, b] = np.cos(X[0, b])
+    for b in range(B):  # trig.fsincos: the series for every point, then libm beyond LIMIT
+        T[SQ, b], T[CQ, b] = sincos_core(X[0, b])
+    sin_fixup(X[0], T[SQ])
+    cos_fixup(X[0], T[CQ])
     if P.mn_pe:  # the filters' inputs: n1, and n2 (tracking) or b0 n2 (prediction error)
         for b in range(B):
             T[IN1, b], T[IN2, b] = T[E1H, b], M[MN_B0, b] * T[D2H, b]
@@ -574,8 +576,9 @@ def batch_plant(
         for b in range(B):
             T[SIN, b] = T[SQ, b]
     else:
-        for b in range(B):  # the one scalar call per point
-            T[SIN, b] = np.sin(Z[0, b])
+        for b in range(B):  # trig.fsin: the series for every point, then libm beyond LIMIT
+            T[SIN, b] = sincos_core(Z[0, b])[0]
+        sin_fixup(Z[0], T[SIN])
     n_dist = P.dist_kind.shape[0]
     for b in range(B):  # loops.single_link.measure: d = 0.0 + uncertainty.torques_at
         T[D_L, b] = 0.0

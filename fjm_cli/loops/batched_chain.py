@@ -34,6 +34,7 @@ from fjm_cli.controllers.chain import jet_mul, jet_sincos
 from fjm_cli.controllers.model_neural import model_neural_steps
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.jit import jit_inline
+from fjm_cli.core.trig import LIMIT, cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.batched import (
     E1,
     MODEL_NEURAL,
@@ -247,13 +248,16 @@ def chain_dynamics(
             ph[i, b] = ph[i - 1, b] + Z[4 * i, b]
             dph[i, b] = dph[i - 1, b] + Z[4 * i + 1, b]
     for j in range(n):  # mass_and_bias; its sines and cosines, each a loop of its own
-        for b in range(B):
-            W.sn[j, b] = np.sin(ph[j, b])
+        for b in range(B):  # trig.fsin and fsincos: the series, then libm beyond LIMIT
+            W.sn[j, b] = sincos_core(ph[j, b])[0]
+        sin_fixup(ph[j], W.sn[j])
         for k in range(j + 1, n):
             for b in range(B):
+                W.sd[j, k, b], W.cd[j, k, b] = sincos_core(ph[j, b] - ph[k, b])
+            for b in range(B):
                 d = ph[j, b] - ph[k, b]
-                W.cd[j, k, b] = np.cos(d)
-                W.sd[j, k, b] = np.sin(d)
+                if not abs(d) <= LIMIT:
+                    W.sd[j, k, b], W.cd[j, k, b] = np.sin(d), np.cos(d)
     for j in range(n):
         for b in range(B):
             M[j, j, b] = mu[j, j, b] + L[ch.INERTIA, j, b]
@@ -418,7 +422,8 @@ def chain_batch_model_neural(
             jl[JL_AHAT, i, b] = A + Z[o + 2 * nb, b]
     for j in range(n):  # the cosines of the absolute angles (their sines are W.sn)
         for b in range(B):
-            cn[j, b] = np.cos(ph[j, b])
+            cn[j, b] = sincos_core(ph[j, b])[1]
+        cos_fixup(ph[j], cn[j])
     for i in range(n):  # the second pass: the law and the rates of joint i
         o = 4 * n + i * size
         f = o + 2 * nb

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fjm_cli.core.jit import jit, jit_inline
+from fjm_cli.core.trig import fsin, fsincos
 
 # link parameters, in the row order of ChainParams.links
 MASS, LENGTH, COM, INERTIA, STIFFNESS, MOTOR_INERTIA = range(6)
@@ -120,11 +121,11 @@ def mass_and_bias(links, mu, beta, gravity: float, phi, dphi, M, h) -> None:
     n = phi.shape[0]
     for j in range(n):
         M[j, j] = mu[j, j] + links[INERTIA, j]
-        h[j] = gravity * beta[j] * np.sin(phi[j])
+        h[j] = gravity * beta[j] * fsin(phi[j])
     for j in range(n):
         for k in range(j + 1, n):
             d = phi[j] - phi[k]
-            c, s = np.cos(d), np.sin(d)
+            s, c = fsincos(d)
             M[j, k] = M[k, j] = mu[j, k] * c
             h[j] += mu[j, k] * s * dphi[k] * dphi[k]
             h[k] -= mu[j, k] * s * dphi[j] * dphi[j]

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-
 from fjm_cli.core.jit import jit
+from fjm_cli.core.trig import fsin
 
 
 class PlantParams(NamedTuple):
@@ -27,7 +26,7 @@ class PlantParams(NamedTuple):
 def E1(x1: float, x3: float, p: PlantParams) -> float:
     """E1(x) of eq. (2): dx2/dt = x3 + E1(x)  [rad/s^2]."""
     D, m, l, g, k = p.link_inertia, p.mass, p.com_distance, p.gravity, p.stiffness
-    return -x3 - m * g * l / D * np.sin(x1) - k / D * (x1 - x3)
+    return -x3 - m * g * l / D * fsin(x1) - k / D * (x1 - x3)
 
 
 @jit
@@ -59,7 +58,7 @@ def plant_rhs(
     J ddq_r - k (q_l - q_r)                  = tau + d_motor
     """
     spring = p.stiffness * (x1 - x3)  # joint torque [N m]
-    gravity_torque = p.mass * p.gravity * p.com_distance * np.sin(x1)  # [N m]
+    gravity_torque = p.mass * p.gravity * p.com_distance * fsin(x1)  # [N m]
     ddq_l = (d_link - gravity_torque - spring) / p.link_inertia
     ddq_r = (tau + d_motor + spring) / p.motor_inertia
     return x2, ddq_l, x4, ddq_r
