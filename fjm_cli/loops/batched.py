@@ -39,7 +39,7 @@ from fjm_cli.core import metrics as mt
 from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
 from fjm_cli.core.jit import jit_batch, jit_inline
-from fjm_cli.core.trig import cos_fixup, sin_fixup, sincos_core
+from fjm_cli.core.trig import LIMIT, cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND, OK
 from fjm_cli.plants.single_link import PlantParams
 from fjm_cli.plants.uncertainty import DRIFT, STEP
@@ -132,7 +132,8 @@ V, NORM = 21, 22  # MODEL_NEURAL: the motor acceleration asked for, 1 / (1 + phi
 # and: the filters' inputs, the nominal accelerations A and B, J_used, the motor network in
 # motor-acceleration units, the targets y1, y2, m^2, eps, a Coulomb term's velocity scale
 IN1, IN2, A_NOM, B_NOM, J_USED, N2A, Y1, Y2, M2, EPS, VC = range(23, 34)
-N_TMP = 34
+TRIG = 34  # scratch: the sines of a drift or disturbance term, before their fix-ups
+N_TMP = 35
 # BatchParams.law (and ChainBatchParams.law): controllers.neural (the paper's), pd,
 # model_neural, none (tau = 0), exact (backstepping with the true model)
 NEURAL, PD, MODEL_NEURAL, NONE, EXACT = range(5)
@@ -589,10 +590,10 @@ def batch_plant(
             for b in range(B):
                 size = P.dist_abc[i, 1, b]
                 T[row, b] += size if t_step >= P.dist_abc[i, 0, b] else 0.0
-        else:
+        else:  # a sin(w t + c) with trig.fsin
+            term_sines(P.dist_abc[i], t, T[TRIG])
             for b in range(B):
-                a, w, c = P.dist_abc[i, 0, b], P.dist_abc[i, 1, b], P.dist_abc[i, 2, b]
-                T[row, b] += a * np.sin(w * t + c)
+                T[row, b] += P.dist_abc[i, 0, b] * T[TRIG, b]
     # the torques as measure sums them: d = held (or 0.0), then d += torques_at's sum
     if not P.held:
         for b in range(B):
@@ -620,7 +621,7 @@ def batch_plant(
         for b in range(B):
             T[r, b] = 1.0
     for i in range(n_terms):
-        batch_term(P.term_kind[i], P.term_abc[i], t, t_step, T[R_D + P.term_which[i]])
+        batch_term(P.term_kind[i], P.term_abc[i], t, t_step, T[R_D + P.term_which[i]], T[TRIG])
     for b in range(B):  # plant.plant_rhs with plant_at's parameters
         D, J = P.D[b] * T[R_D, b], P.J[b] * T[R_J, b]
         m, l, k = P.m[b] * T[R_M, b], P.l[b] * T[R_L, b], P.k[b] * T[R_K, b]
@@ -633,14 +634,33 @@ def batch_plant(
 
 
 @jit_inline
-def batch_term(kind: int, abc: np.ndarray, t: float, t_step: float, out: np.ndarray) -> None:
+def term_sines(abc: np.ndarray, t: float, S: np.ndarray) -> None:
+    """S[b] = trig.fsin(abc[1, b] t + abc[2, b]): the series for every point, then libm for
+    the arguments beyond trig.LIMIT."""
+    B = np.uint64(S.shape[0])
+    for b in range(B):
+        S[b] = sincos_core(abc[1, b] * t + abc[2, b])[0]
+    for b in range(B):
+        x = abc[1, b] * t + abc[2, b]
+        if not abs(x) <= LIMIT:
+            S[b] = np.sin(x)
+
+
+@jit_inline
+def batch_term(
+    kind: int, abc: np.ndarray, t: float, t_step: float, out: np.ndarray, S: np.ndarray
+) -> None:  # fmt: skip
     """out[b] += ``uncertainty._term`` of a parameter term of kind ``kind`` whose a, b, c are
-    abc[:, b], for every point b."""
-    for b in range(np.uint64(out.shape[0])):
+    abc[:, b], for every point b (S: scratch for a drift's sines)."""
+    B = np.uint64(out.shape[0])
+    if kind == DRIFT:
+        term_sines(abc, t, S)
+        for b in range(B):
+            out[b] += abc[0, b] * S[b]
+        return
+    for b in range(B):
         a, bb, c = abc[0, b], abc[1, b], abc[2, b]
-        if kind == DRIFT:
-            d = a * np.sin(bb * t + c)
-        elif kind == STEP:
+        if kind == STEP:
             d = bb if t_step >= a else 0.0
         else:
             d = c * min(1.0, max(0.0, (t - a) / (bb - a)))

@@ -43,12 +43,14 @@ from fjm_cli.loops.batched import (
     OK,
     PD,
     TAU,
+    TRIG,
     batch_accumulate,
     batch_basis,
     batch_loop,
     batch_neural,
     batch_term,
     stop_lane,
+    term_sines,
 )
 from fjm_cli.loops.rk4 import ERROR_BOUND
 from fjm_cli.plants import chain as ch
@@ -223,10 +225,10 @@ def chain_batch_torques(
             for b in range(B):
                 size = P.dist_abc[r, 1, b]
                 out[b] += size if t_step >= P.dist_abc[r, 0, b] else 0.0
-        else:
+        else:  # a sin(w t + c) with trig.fsin
+            term_sines(P.dist_abc[r], t, W.tmp[TRIG])
             for b in range(B):
-                a, w, c = P.dist_abc[r, 0, b], P.dist_abc[r, 1, b], P.dist_abc[r, 2, b]
-                out[b] += a * np.sin(w * t + c)
+                out[b] += P.dist_abc[r, 0, b] * W.tmp[TRIG, b]
 
 
 @jit_inline
@@ -485,7 +487,8 @@ def chain_batch_links(t: float, t_step: float, P: ChainBatchParams, W: ChainBatc
             for b in range(B):
                 L[p, i, b] = 1.0
     for r in range(P.term_kind.shape[0]):
-        batch_term(P.term_kind[r], P.term_abc[r], t, t_step, L[P.term_which[r], P.term_link[r]])
+        out = L[P.term_which[r], P.term_link[r]]
+        batch_term(P.term_kind[r], P.term_abc[r], t, t_step, out, W.tmp[TRIG])
     for p in range(6):
         for i in range(n):
             for b in range(B):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from fjm_cli.core.jit import jit
+from fjm_cli.core.trig import fsin
 from fjm_cli.plants.single_link import PlantParams
 
 DRIFT, STEP, RAMP, SINE = 0, 1, 2, 3
@@ -38,7 +39,7 @@ def _term(terms: np.ndarray, i: int, t: float, t_step: float) -> tuple[int, floa
     a sin(b t + c), STEP is b from t_step >= a, RAMP is c * clip((t - a) / (b - a), 0, 1)."""
     which, kind, a, b, c = int(terms[i, 0]), int(terms[i, 1]), terms[i, 2], terms[i, 3], terms[i, 4]
     if kind in (DRIFT, SINE):
-        return which, a * np.sin(b * t + c)
+        return which, a * fsin(b * t + c)
     if kind == STEP:
         return which, b if t_step >= a else 0.0
     return which, c * min(1.0, max(0.0, (t - a) / (b - a)))  # RAMP
