@@ -509,6 +509,30 @@ def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path
     assert "Traceback" not in err
 
 
+def test_the_end_of_a_sweep_does_not_wait_for_a_worker_that_never_exits(monkeypatch) -> None:
+    """The pool's shutdown after the last unit: a worker that does not end (here a thread
+    that keeps it alive; in CI once, after its sibling's kill -9) is killed after the grace
+    period instead of hanging the sweep in the executor's join."""
+    import threading
+
+    from fjm_cli.studies import sweep
+
+    monkeypatch.setattr(sweep, "SHUTDOWN_GRACE", 2.0)
+    pool = sweep.RestartingPool(1)
+    code = "import threading, time; threading.Thread(target=time.sleep, args=(3600,)).start()"
+    assert pool.submit(exec, code).result(timeout=120) is None
+    procs = list(pool.pool._processes.values())
+    ender = threading.Thread(target=pool.shutdown, daemon=True)
+    t0 = time.monotonic()
+    ender.start()
+    ender.join(timeout=120)
+    assert not ender.is_alive(), "the shutdown hung"
+    assert time.monotonic() - t0 >= 2.0  # it did wait for the worker first
+    for p in procs:
+        p.join(timeout=10)
+        assert p.exitcode is not None, "the worker is still alive"
+
+
 def _children(pid: int) -> list[int]:
     """The pool's worker processes of ``pid`` (spawned ones; not its resource tracker)."""
     workers = []

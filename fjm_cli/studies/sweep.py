@@ -727,17 +727,29 @@ class RestartingPool:
         procs = list((getattr(self.pool, "_processes", None) or {}).values())
         if not any(p.exitcode is not None for p in procs):
             return False
-        for p in procs:
-            with contextlib.suppress(Exception):
-                p.kill()
-        with contextlib.suppress(Exception):
-            self.pool._result_queue._writer.close()  # type: ignore[union-attr]
+        _kill_workers(procs, getattr(self.pool, "_result_queue", None))
         return True
 
     def shutdown(self, wait: bool = True) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=wait, cancel_futures=not wait)
-            self.pool = None
+        """End the pool. With ``wait`` (all work done), its manager thread gets SHUTDOWN_GRACE
+        seconds to end the workers; a worker that never takes its sentinel (seen once in
+        CI after a kill -9 of its sibling, on CPython 3.11.7: the end of the sweep hung in
+        the manager's join) is then killed, as ``unstick`` does, so a sweep never hangs
+        at its end. Uses the executor's private ``_executor_manager_thread``."""
+        pool, self.pool = self.pool, None
+        if pool is None:
+            return
+        thread = getattr(pool, "_executor_manager_thread", None)
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        results = getattr(pool, "_result_queue", None)
+        pool.shutdown(wait=False, cancel_futures=not wait)
+        if wait and thread is not None:
+            thread.join(SHUTDOWN_GRACE)
+            if thread.is_alive():
+                _kill_workers(procs, results)
+                thread.join(SHUTDOWN_GRACE)
+            with contextlib.suppress(Exception):
+                results.close()  # as shutdown(wait=True) does
 
     def __enter__(self) -> RestartingPool:
         return self
@@ -748,6 +760,17 @@ class RestartingPool:
 
 LOST = "the worker process died while computing this point (killed?), twice"
 STALL = 30.0  # [s] without a finished unit before the pool is checked for a dead worker
+SHUTDOWN_GRACE = 60.0  # [s] for the workers to end once every unit is done
+
+
+def _kill_workers(procs: list[Any], results: Any) -> None:
+    """Kill a pool's worker processes and close the parent's end of its result pipe: its
+    manager thread then reads EOF, or returns from joining them, and ends."""
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.kill()
+    with contextlib.suppress(Exception):
+        results._writer.close()
 
 
 def lost_rows(index: Any, reason: str = LOST) -> Any:
