@@ -11,7 +11,8 @@ depend on the vector width.
 
 - reduction x = n pi/2 + r, n = rint(2 x / pi), with pi/2 split into PIO2_1 + PIO2_2 + PIO2_3
   (33, 33 and 53 significant bits): n PIO2_1 and n PIO2_2 are exact for |n| < 2^20, and two
-  error-free sums (TwoSum, Knuth) keep r = hi + lo to about 2^-110 relative;
+  error-free sums (TwoSum, Knuth) keep r = hi + lo to 119 bits of pi/2 (enough next to every
+  multiple of pi/2 below LIMIT, where r is smallest: the tests check those arguments);
 - sin r and cos r by their Taylor series to r^17 and r^16 on |r| <= pi/4 (the first omitted
   terms are below 1e-19 and 3e-18 relative), plus the first-order effect of lo;
 - the quadrant n mod 4 picks +-sin r or +-cos r.
