@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from numba import njit
+
 from fjm_cli.core import jit as _jit
 
 PACKAGE = Path(_jit.__file__).resolve().parent.parent
@@ -60,3 +62,131 @@ def test_editing_a_core_file_in_a_copy_changes_the_result(tmp_path):
     law.write_text(text.replace("return gamma * (phi_j", "return 0.0 * gamma * (phi_j"))
     assert run()[1] == 0.0
     assert len(list((tmp_path / "cache").iterdir())) == 2  # one cache folder per source state
+
+
+# --- numba's IR inlining without its quadratic copy (core.jit._cheap_scope_copies) ------------
+
+
+@njit(inline="always")
+def _leaf(x, k):
+    s = 0.0
+    for i in range(k):
+        if x > i:
+            s += x - i
+        elif x < -i:
+            s -= x + i
+        else:
+            s += 0.5 * x
+    return s
+
+
+@njit(inline="always")
+def _middle(x, k):
+    a = _leaf(x, k)
+    b = _leaf(-x, k + 1) if a > 0.0 else _leaf(2.0 * x, k)
+    while b > 10.0:
+        b *= 0.5
+    return a + b
+
+
+def _outer(x):
+    """An outer function with nested IR-inlined helpers of many blocks (branches, loops)."""
+    return _middle(x, 3) - _middle(0.5 * x, 4) + _leaf(x, 2)
+
+
+def _typed_ir(fn) -> str:
+    """The typed numba IR of ``fn``'s one compilation as text: block labels by rank and
+    numba's per-compile unique ids and addresses removed (they differ between compilations)."""
+    import re
+
+    from numba.core import ir
+
+    ann = fn.overloads[fn.signatures[0]].type_annotation
+    rank = {label: i for i, label in enumerate(sorted(ann.blocks))}
+    lines = []
+    for label in sorted(ann.blocks):
+        lines.append(f"block {rank[label]}")
+        for st in ann.blocks[label].body:
+            if isinstance(st, ir.Jump):
+                lines.append(f"jump {rank[st.target]}")
+            elif isinstance(st, ir.Branch):
+                lines.append(f"branch {st.cond} {rank[st.truebr]} {rank[st.falsebr]}")
+            elif isinstance(st, ir.Assign):
+                lines.append(f"{st} :: {ann.typemap[st.target.name]}")
+            else:
+                lines.append(str(st))
+    text = re.sub(r"0x[0-9a-f]+", "0x", "\n".join(lines))
+    return re.sub(r"_v\d+_", "_v_", re.sub(r"\$\d+", "$", text))
+
+
+def _compiled(cheap: bool):
+    """(the typed IR of _outer as text, its value at 1.7), compiled afresh with the patched
+    or numba's own ``inline_ir``."""
+    from numba.core import inline_closurecall
+
+    _jit._cheap_scope_copies()  # as on the first compile of the process (idempotent)
+    worker = inline_closurecall.InlineWorker
+    patched = worker.inline_ir
+    assert getattr(patched, "_fjm_cheap", False), (
+        "fjm_cli.core.jit did not install its scope copy: a numba it was not checked on? "
+        "Check inline_ir's copies against _cheap_scope_copies, then widen its version range"
+    )
+    if not cheap:
+        worker.inline_ir = patched._fjm_original
+    try:
+        fn = njit(_outer)
+        value = fn(1.7)
+    finally:
+        worker.inline_ir = patched
+    return _typed_ir(fn), value
+
+
+def test_the_cheap_scope_copy_gives_the_same_ir_as_numbas_own():
+    """The same inlined names, statements and order, so the same machine code and bits."""
+    from numba.core import ir
+
+    with_patch, v1 = _compiled(True)
+    without, v2 = _compiled(False)
+    assert "_leaf" in with_patch and with_patch.count("block ") > 20
+    assert with_patch == without
+    assert v1 == v2
+    assert not hasattr(ir.Scope, "__deepcopy__"), "the scope copy leaked out of inline_ir"
+
+
+def test_the_cheap_scope_copy_makes_fewer_variables():
+    """numba's own inline_ir copies the whole scope once per callee block (blocks x variables
+    Var objects); the patched one about one per variable use. Counted, not timed."""
+    from numba.core import ir
+
+    counts = {}
+    init = ir.Var.__init__
+
+    def counting(self, *args, **kwargs):
+        counts["n"] = counts.get("n", 0) + 1
+        init(self, *args, **kwargs)
+
+    for cheap in (True, False):
+        counts["n"] = 0
+        ir.Var.__init__ = counting
+        try:
+            _compiled(cheap)
+        finally:
+            ir.Var.__init__ = init
+        counts[cheap] = counts["n"]
+    assert counts[True] * 3 < counts[False], counts
+
+
+def test_the_scope_copy_is_installed_by_the_first_compile_only():
+    """A run that loads everything from the cache does not import numba's inliner; the first
+    compile installs the cheap copy before its pipeline runs."""
+    code = (
+        "import sys\n"
+        "import fjm_cli.core.jit\n"
+        "from numba import njit\n"
+        "print('numba.core.inline_closurecall' in sys.modules)\n"
+        "njit(lambda x: x + 1)(1)\n"
+        "from numba.core.inline_closurecall import InlineWorker\n"
+        "print(getattr(InlineWorker.inline_ir, '_fjm_cheap', False))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"], out.stdout + out.stderr

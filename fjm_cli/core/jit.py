@@ -11,6 +11,7 @@ import warnings
 from pathlib import Path
 
 import numba
+import numba.core.event
 from numba import njit
 from numba.core.errors import NumbaIRAssumptionWarning
 
@@ -48,6 +49,77 @@ numba.config.CACHE_DIR = str(cache_dir())
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 jit = njit(cache=True, error_model="numpy")
+
+
+_SCOPE_COPIES_DONE = False
+
+
+def _cheap_scope_copies() -> None:
+    """Take the quadratic copy out of numba's IR inlining (``InlineWorker.inline_ir``, as in
+    numba 0.59-0.68; ``tests/test_jit.py`` checks it on 0.68.1 and, in CI's floors, 0.59.1).
+
+    ``inline_ir`` deep-copies the callee's IR one block at a time, and each block's copy
+    deep-copies the function's ``Scope``, which holds every variable: blocks times variables new
+    ``Var`` objects per inlined call, nested calls again. That took half of the batched loop's
+    compile time (cProfile: 85 of 125 s, in ``copy.deepcopy``). Inside ``inline_ir`` the copied
+    scope only lists the callee's variable names and takes the inlined names; the blocks are then
+    given the caller's scope. So while ``inline_ir`` runs, a scope is copied as a new map of the
+    same ``Var`` objects: the inlined IR (names, statements, order) is the same, and so are the
+    machine code and the bits. The batched loop then compiled in 27 s instead of 86 s."""
+    global _SCOPE_COPIES_DONE
+    if _SCOPE_COPIES_DONE:  # once per process
+        return
+    _SCOPE_COPIES_DONE = True
+    from collections import defaultdict
+
+    from numba.core import inline_closurecall, ir
+
+    if numba.version_info[:2] > (0, 68):  # not checked: numba's own, slower and the same
+        return
+    worker = inline_closurecall.InlineWorker
+    if getattr(worker.inline_ir, "_fjm_cheap", False) or hasattr(ir.Scope, "__deepcopy__"):
+        return
+    original = worker.inline_ir
+
+    def scope_copy(self: ir.Scope, memo: dict) -> ir.Scope:
+        out = ir.Scope.__new__(ir.Scope)
+        memo[id(self)] = out
+        out.__dict__.update(self.__dict__)
+        out.localvars = ir.VarMap()
+        out.localvars._con = dict(self.localvars._con)
+        out.redefined = defaultdict(int, self.redefined)
+        out.var_redefinitions = defaultdict(set)
+        for name, versions in self.var_redefinitions.items():
+            out.var_redefinitions[name] = set(versions)
+        return out
+
+    def inline_ir(self, *args, **kwargs):
+        if "__deepcopy__" in ir.Scope.__dict__:  # already inside one (not seen in numba 0.68)
+            return original(self, *args, **kwargs)
+        ir.Scope.__deepcopy__ = scope_copy
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            del ir.Scope.__deepcopy__
+
+    inline_ir._fjm_cheap = True
+    inline_ir._fjm_original = original
+    worker.inline_ir = inline_ir
+
+
+class _OnFirstCompile(numba.core.event.Listener):
+    """Installs ``_cheap_scope_copies`` when numba first compiles (its "numba:compile" event
+    fires on a cache miss only): importing numba's inliner costs some 50 ms, which a run that
+    loads everything from the cache need not pay."""
+
+    def on_start(self, event: numba.core.event.Event) -> None:
+        _cheap_scope_copies()
+
+    def on_end(self, event: numba.core.event.Event) -> None:
+        pass
+
+
+numba.core.event.register("numba:compile", _OnFirstCompile())
 
 # For the closed-loop right-hand side, called four times per RK4 step: inlined at numba-IR level
 # into its callers (the loop ran about 30 % faster than with a call, measured with jit_loop
