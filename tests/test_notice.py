@@ -15,7 +15,7 @@ def test_a_compile_is_announced_once(tmp_path):
     first = subprocess.run([*args, "--out", str(tmp_path / "a")], env=env, capture_output=True,
                            text=True, timeout=600)  # fmt: skip
     assert first.returncode == 0, first.stderr
-    assert "fjm: compiling the single-link none loop (once, about 10 s)" in first.stderr
+    assert "fjm: compiling the single-link none loop (once, about 5 s)" in first.stderr
     assert first.stderr.startswith("fjm: compiling")  # before anything else
     again = subprocess.run([*args, "--out", str(tmp_path / "b")], env=env, capture_output=True,
                            text=True, timeout=600)  # fmt: skip

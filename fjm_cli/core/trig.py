@@ -22,6 +22,10 @@ sin(-x) = -sin(x), cos(-x) = cos(x) bit for bit. ``fsin``, ``fcos`` and ``fsinco
 to libm beyond LIMIT (and for inf and nan); the batched loops run ``sincos_core`` over all
 points, then redo the few points beyond LIMIT with libm (``sin_fixup``, ``cos_fixup``), which
 gives each point the bits of the scalar functions.
+
+Every function here is inlined at numba-IR level. As plain ``jit`` functions (which LLVM
+inlines or calls) they compiled some 4-6 s faster per kind, but the chain's model-neural loop
+ran 25-35 % slower, in alternations on 2026-12-20.
 """
 
 import numpy as np

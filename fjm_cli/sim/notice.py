@@ -1,4 +1,4 @@
-"""Say it when a loop compiles: "compiling the single-link neural loop (once, about 25 s)" on
+"""Say it when a loop compiles: "compiling the single-link neural loop (once, about 20 s)" on
 stderr before a first run compiles (with a spinner on a terminal), and nothing once the
 compiled loop is in the cache. A marker file per loop in the cache folder (which is keyed on
 the core sources, ``fjm_cli.core.jit``) records that it was compiled there."""
@@ -11,12 +11,13 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-# typical compile times on the development machine [s] (``fjm warm`` prints them)
+# typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
+# fresh caches, one process per kind, on 2026-12-20 (df342d1, eb0b780), and rounded up
 ABOUT = {
-    "single-link neural": 25, "single-link model-neural": 30, "single-link exact": 10,
-    "single-link pd": 10, "single-link none": 10, "single-link plugin": 15,
-    "chain neural": 45, "chain model-neural": 60, "chain pd": 40, "chain none": 35,
-    "batched": 55, "batched-chain": 60,
+    "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
+    "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
+    "chain neural": 30, "chain model-neural": 35, "chain pd": 20, "chain none": 20,
+    "batched": 35, "batched-chain": 60,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
