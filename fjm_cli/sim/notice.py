@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 # typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
-# fresh caches, one process per kind, on 2026-12-20 (df342d1, eb0b780), and rounded up
+# fresh caches, one process per kind, on 2026-12-20 (the code of a54440f), and rounded up
 ABOUT = {
     "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
