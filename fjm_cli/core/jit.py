@@ -134,13 +134,19 @@ jit_inline = njit(cache=True, error_model="numpy", inline="always")
 # scratch arrays come from Python. ``_nrt`` is a private numba option, so a test checks that the
 # loop gives bit-identical results to the same source compiled with NRT.
 # Should a numba release drop the option, the loop falls back to the NRT build (slower, same bits).
+# ``nogil``: the loop runs without the interpreter lock, so that a trace's chunks are compressed
+# beside it (fjm_cli.io.chunks) and a progress bar redraws while it runs.
 try:
     from numba.core.cpu import CPUTargetOptions
 
     _HAS_NRT_OPTION = hasattr(CPUTargetOptions, "_nrt")
 except ImportError:
     _HAS_NRT_OPTION = False
-jit_loop = njit(cache=True, error_model="numpy", _nrt=False) if _HAS_NRT_OPTION else jit
+jit_loop = (
+    njit(cache=True, error_model="numpy", _nrt=False, nogil=True)
+    if _HAS_NRT_OPTION
+    else njit(cache=True, error_model="numpy", nogil=True)
+)
 
 # The batched loop (fjm_cli.loops.batched) vectorises across sweep points only when LLVM knows that
 # its arrays do not overlap; numba can say so with the private ``noalias`` flag (its parallel

@@ -12,12 +12,15 @@ gives every signal against time and joint; plain h5py reads it too):
 A single link is the chain of one joint: its signals are (n, 1), and ``read_trace`` gives them
 back as 1-D arrays, as ``simulate`` does. Datasets are chunked, gzip-compressed and
 fletcher32-checksummed; the file uses the HDF5 1.10 format, whose metadata is checksummed too.
+The writer encodes the chunks through those filters itself, in threads beside the loop
+(``fjm_cli.io.chunks``), and HDF5 stores them as they are: any HDF5 reader decodes them.
 The reader also reads fjm-trace/2 (1-D signals at the root) and fjm-trace/1 (1-D signals under
 /signals/), written by earlier versions.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import errno
 import json
@@ -29,6 +32,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from fjm_cli.io import chunks
 from fjm_cli.io.atomic import atomic_path, free_bytes, is_disk_full, json_text
 from fjm_cli.io.provenance import stamp
 from fjm_cli.io.result import LONG_NAMES, SimResult
@@ -44,6 +48,7 @@ class TraceError(ValueError):
 
 REQUIRED = ("q_l", "dq_l", "q_r", "dq_r", "q_ld", "e1", "tau")  # what every figure needs
 CHUNK_ROWS = 8192
+MAX_PENDING = 2  # chunk rows encoding at once (each CHUNK_ROWS x columns doubles)
 
 
 def estimate_bytes(n_rows: int, n_signals: int) -> int:
@@ -128,8 +133,9 @@ class TraceWriter:
         self.path = Path(path)
         self._ctx = atomic_path(self.path)
         self.tmp = self._ctx.__enter__()
-        self.n = 0
+        self.n = 0  # rows handed to the datasets (the block holds ``_fill`` more)
         self.datasets: list[h5py.Dataset] = []
+        self.direct, self._fill, self._queue = False, 0, collections.deque()
         self.file = _GuardedFile(self.tmp)
         try:
             # the 1.10 format checksums its metadata and fletcher32 each chunk, so that a
@@ -171,31 +177,80 @@ class TraceWriter:
                 ds.dims[0].attach_scale(time)
                 ds.dims[1].attach_scale(joint)
                 self.datasets.append(ds)
+            # the chunks are encoded by fjm_cli.io.chunks when HDF5 would apply the same
+            # pipeline; otherwise (another h5py's order) h5py writes them
+            self.direct = all(chunks.pipeline(ds) == chunks.PIPELINE for ds in self.datasets)
+            self._block = np.zeros((CHUNK_ROWS, 1 + (len(columns) - 1) * w))
+            self._fill = 0
+            self._queue: collections.deque = collections.deque()
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
 
     def append(self, rows: np.ndarray) -> None:
-        """A block of record-buffer rows: time, then ``joints`` columns per signal."""
-        m = rows.shape[0]
-        if m == 0:
-            return
-        w = self.joints
+        """A block of record-buffer rows: time, then ``joints`` columns per signal (copied:
+        the caller may reuse ``rows``)."""
         try:
-            time = self.datasets[0]
-            time.resize((self.n + m,))
-            time[self.n : self.n + m] = rows[:, 0]
-            for s, ds in enumerate(self.datasets[1:]):
-                ds.resize((self.n + m, w))
-                ds[self.n : self.n + m] = rows[:, 1 + s * w : 1 + (s + 1) * w]
-            self.n += m
-            self._check()
+            i, m = 0, rows.shape[0]
+            while i < m:
+                take = min(CHUNK_ROWS - self._fill, m - i)
+                self._block[self._fill : self._fill + take] = rows[i : i + take]
+                self._fill += take
+                i += take
+                if self._fill == CHUNK_ROWS:
+                    self._submit()
+            self._store(wait=False)
         except BaseException as err:
             self.abort()
             raise _as_os_error(err, self.path) from None
 
+    def _submit(self) -> None:
+        """Hand the filled rows of the block to the encoding threads as one chunk per dataset."""
+        block, rows, k = self._block, self._fill, self.n // CHUNK_ROWS
+        self._block, self._fill = np.zeros_like(block), 0
+        self.n += rows
+        if not self.direct:
+            self._queue.append((k, rows, block))
+            return
+        level = self.datasets[0].compression_opts
+        parts = [chunks.pool().submit(chunks.encode_chunk, col, level)
+                 for col in self._columns_of(block)]  # fmt: skip
+        self._queue.append((k, rows, parts))
+        while len(self._queue) > MAX_PENDING:  # bounded memory: wait for the oldest
+            self._store(wait=True, one=True)
+
+    def _columns_of(self, block: np.ndarray) -> list[np.ndarray]:
+        """One whole chunk per dataset from a block of rows, in the datasets' byte order."""
+        w = self.joints
+        out = [np.ascontiguousarray(block[:, 0], dtype=self.datasets[0].dtype)]
+        for s, ds in enumerate(self.datasets[1:]):
+            out.append(np.ascontiguousarray(block[:, 1 + s * w : 1 + (s + 1) * w], dtype=ds.dtype))
+        return out
+
+    def _store(self, wait: bool, one: bool = False) -> None:
+        """Write the encoded chunks, in order: those done (all of them with ``wait``)."""
+        while self._queue:
+            k, rows, parts = self._queue[0]
+            if self.direct and not wait and not all(p.done() for p in parts):
+                return
+            self._queue.popleft()
+            start, end = k * CHUNK_ROWS, k * CHUNK_ROWS + rows
+            cols = None if self.direct else self._columns_of(parts)
+            for j, ds in enumerate(self.datasets):
+                ds.resize(end, axis=0)  # only ever grows: a shrink would re-encode a chunk
+                if cols is None:
+                    ds.id.write_direct_chunk((start,) + (0,) * (ds.ndim - 1), parts[j].result())
+                else:
+                    ds[start:end] = cols[j][:rows]
+            self._check()
+            if one:
+                return
+
     def close(self, result: SimResult) -> None:
         try:
+            if self._fill:
+                self._submit()  # the last chunk, zero beyond the rows (HDF5's fill value)
+            self._store(wait=True)
             f = self.f
             f.attrs["format"] = FORMAT
             f.attrs["Conventions"] = "CF-1.8"
@@ -233,6 +288,10 @@ class TraceWriter:
             raise self.file.error
 
     def abort(self) -> None:
+        for item in getattr(self, "_queue", ()):
+            for part in item[2] if getattr(self, "direct", False) else ():
+                part.cancel()  # those running only encode in memory: not waited for
+        self._queue = collections.deque()
         f = getattr(self, "f", None)
         self.f = None
         self.datasets = []
