@@ -5,7 +5,8 @@ packages (cumulative microseconds, as importtime reports them) and whether the p
 run does not need (matplotlib, pandas, dask, xarray, optuna) stayed out. Then a warm `fjm run`
 (best of 3) against the compiled limit as a whole process: a plain script that only runs the
 same experiment's loop (``simulate(..., record=False)``: imports, the cached loop, no trace;
-the CLI's quick exit), timed alternately with it. Writes results/bench/imports.json.
+the CLI's quick exit), timed alternately with it, and in one process what the trace itself
+costs (``trace_cost``). Writes results/bench/imports.json.
 """
 
 from __future__ import annotations
@@ -33,6 +34,38 @@ def _wall(cmd: list[str]) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, capture_output=True, check=True, cwd=ROOT)
     return time.perf_counter() - t0
+
+
+def trace_cost(rounds: int = 7) -> dict[str, float]:
+    """In this process, best of ``rounds`` alternations: the run with its trace streamed to
+    disk (what ``fjm run`` does: fjm_cli.studies.runs.simulate_to_trace), the same run with
+    its rows kept in memory, and the loop alone (no rows), so that the trace's own cost is
+    the difference."""
+    from fjm_cli.io.loading import load_experiment
+    from fjm_cli.sim.simulation import simulate
+    from fjm_cli.studies.runs import simulate_to_trace
+
+    exp = load_experiment(CONFIG)
+    simulate(exp, record=False)  # the cache, loaded
+    times: dict[str, list[float]] = {"to_disk_s": [], "in_memory_s": [], "loop_s": []}
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(rounds):
+            for key, fn in (
+                ("to_disk_s", lambda i=i: simulate_to_trace(exp, Path(d) / f"t{i}.h5")),
+                ("in_memory_s", lambda: simulate(exp)),
+                ("loop_s", lambda: simulate(exp, record=False)),
+            ):
+                t0 = time.perf_counter()
+                fn()
+                times[key].append(time.perf_counter() - t0)
+    out = {k: min(v) for k, v in times.items()}
+    print(
+        f"the run with its trace.h5 {out['to_disk_s']:.3f} s, with its rows in memory "
+        f"{out['in_memory_s']:.3f} s, the loop alone {out['loop_s']:.3f} s (best of {rounds}, "
+        f"alternated, in one process): the trace costs "
+        f"{out['to_disk_s'] - out['in_memory_s']:.3f} s"
+    )
+    return out
 
 
 def main() -> None:
@@ -75,6 +108,7 @@ def main() -> None:
     print(f"not imported by a run: {', '.join(p for p in NOT_NEEDED if p not in stray)}")
     if stray:
         print(f"imported although a run does not need them: {', '.join(stray)}")
+    trace = trace_cost()
     dest = ROOT / "results" / "bench"
     dest.mkdir(parents=True, exist_ok=True)
     from fjm_cli.io.atomic import write_manifest
@@ -90,6 +124,7 @@ def main() -> None:
                 "run_best_s": best,
                 "loop_process_best_s": limit,
                 "ratio": best / limit,
+                "trace": trace,
             },
             indent=2,
         )
