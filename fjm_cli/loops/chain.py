@@ -175,8 +175,10 @@ def chain_loop_rhs_call(
     t: float, t_step: float, k: int, z, Rs, m: ChainModel, c, u: ChainUncertain, hold: bool,
     w: ChainScratch, dz,
 ) -> None:  # fmt: skip
-    """``chain_loop_rhs`` as a call, for the first stage: the loop inlines it only into the
-    other three (each inlined copy costs compile time; a call costs a little speed)."""
+    """``chain_loop_rhs`` as a call, for a rate limiter's extra evaluation of the first stage
+    (each inlined copy costs compile time). The stages themselves inline it: as a call in
+    the first stage the chain's CNN took 24 % longer per step and model-neural 17 %, for
+    7-9 s less compiling per chain kind (docs/speed.md, 2026-12-23)."""
     chain_loop_rhs(t, t_step, k, z, Rs, m, c, u, hold, w, dz)
 
 
@@ -215,7 +217,7 @@ def chain_observe(
             w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * st.dt, m.max_torque[i])
             w.act[i] = w.tau_hold[i]
         hold = True
-    chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, hold, w, dz)
+    chain_loop_rhs(t, t, k, z, Rs, m, c, u, hold, w, dz)
     for i in range(w.act.shape[0]):
         mt.accumulate(acc[i], t, z[4 * i] - Rs[i, 0], w.tau[i], st.ss_from)
     if row >= 0:
