@@ -225,8 +225,11 @@ def test_cli_sweep_summary_and_plots(tmp_path):
 
 
 def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
-    base = base_file(tmp_path, short(PAPER_CNN, 8.0, dt=1e-4))
-    args = [*cli_sweep(base, "controller.gains.k1=1.0:2.0:8"), "--out", str(tmp_path / "s")]
+    # units of two points, five of them still to run when the signal goes: with the default
+    # two units of four, the second had sometimes finished before the signal (CI's floors)
+    base = base_file(tmp_path, short(PAPER_CNN, 20.0, dt=1e-4))
+    args = [*cli_sweep(base, "controller.gains.k1=1.0:2.0:12"), "--batch", "2"]
+    args += ["--out", str(tmp_path / "s")]
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     wait_for_rows(tmp_path / "s", 2)
     proc.send_signal(signal.SIGINT)
@@ -234,9 +237,9 @@ def test_ctrl_c_exits_130_and_the_sweep_resumes(tmp_path):
     assert proc.returncode == 130, err
     assert "run the same command again" in err
     done = len(rows(tmp_path / "s"))
-    assert 2 <= done < 8
+    assert 2 <= done < 12
     subprocess.run(args, check=True)
-    assert [int(r["point"]) for r in rows(tmp_path / "s")] == list(range(8))
+    assert [int(r["point"]) for r in rows(tmp_path / "s")] == list(range(12))
 
 
 def test_save_traces_writes_one_trace_per_point(tmp_path):
