@@ -23,7 +23,7 @@ import numpy as np
 from fjm_cli.controllers import chain as cc
 from fjm_cli.controllers.backstepping import actuator
 from fjm_cli.core import metrics as mt
-from fjm_cli.core.jit import jit, jit_inline, jit_loop
+from fjm_cli.core.jit import jit, jit_inline
 from fjm_cli.core.reference import (
     PIECEWISE,
     SINE,
@@ -170,18 +170,6 @@ def chain_loop_rhs(
     ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, varying)
 
 
-@jit_loop
-def chain_loop_rhs_call(
-    t: float, t_step: float, k: int, z, Rs, m: ChainModel, c, u: ChainUncertain, hold: bool,
-    w: ChainScratch, dz,
-) -> None:  # fmt: skip
-    """``chain_loop_rhs`` as a call, for a rate limiter's extra evaluation of the first stage
-    (each inlined copy costs compile time). The stages themselves inline it: as a call in
-    the first stage the chain's CNN took 24 % longer per step and model-neural 17 %, for
-    7-9 s less compiling per chain kind (docs/speed.md, 2026-12-23)."""
-    chain_loop_rhs(t, t_step, k, z, Rs, m, c, u, hold, w, dz)
-
-
 @jit
 def chain_record_row(row: int, t: float, z, dz, Rs, c, w: ChainScratch, rec) -> None:
     """Row ``row``: time, CHAIN_SIGNALS per joint (signal s of joint i in column
@@ -210,14 +198,15 @@ def chain_observe(
     """Stage 1 of step k (Rs: every joint's reference at t_k): dz, the rate limiters, the
     metrics per joint, and record row ``row`` (none if negative). Returns whether the rate
     limiters' torques are held over the step."""
-    hold = False
-    if m.rate_limited:  # (False, as a bool: the literal False would compile a second copy)
-        chain_loop_rhs_call(t, t, k, z, Rs, m, c, u, not m.rate_limited, w, dz)
+    hold = False  # (a bool variable: the literal False would type a second copy)
+    chain_loop_rhs(t, t, k, z, Rs, m, c, u, hold, w, dz)
+    if m.rate_limited:  # the limiter acts once per step, on the commanded torques
         for i in range(w.act.shape[0]):
             w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * st.dt, m.max_torque[i])
-            w.act[i] = w.tau_hold[i]
+            w.act[i] = w.tau[i] = w.tau_hold[i]
         hold = True
-    chain_loop_rhs(t, t, k, z, Rs, m, c, u, hold, w, dz)
+        # the held torques change only the plant's rates (the law's came before the torque)
+        ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, u.param_terms.shape[0] > 0)
     for i in range(w.act.shape[0]):
         mt.accumulate(acc[i], t, z[4 * i] - Rs[i, 0], w.tau[i], st.ss_from)
     if row >= 0:
