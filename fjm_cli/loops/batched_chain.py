@@ -573,7 +573,7 @@ def chain_batch_jets(Rs: np.ndarray, P: ChainBatchParams, W: ChainBatchWork) -> 
 def chain_batch_observe(
     t: float, k: int, Z: np.ndarray, Rs: np.ndarray, P: ChainBatchParams, W: ChainBatchWork
 ) -> int:  # fmt: skip
-    """``loops.chain.chain_observe``'s metrics per joint (e1 = z[4i] - r_i and the applied
+    """``loops.chain.chain_stage``'s metrics per joint (e1 = z[4i] - r_i and the applied
     torque), then ``metrics.error_beyond`` over the joints; returns how many lanes stopped."""
     B = np.uint64(Z.shape[1])
     n = P.links.shape[1]

@@ -153,13 +153,20 @@ def chain_params_at(t: float, t_step: float, nominal: np.ndarray, u: ChainUncert
 
 @jit_inline
 def chain_loop_rhs(
-    t: float, t_step: float, k: int, z, Rs, m: ChainModel, c, u: ChainUncertain, hold: bool,
-    w: ChainScratch, dz,
-) -> None:  # fmt: skip
-    """dz/dt at stage time t of step k into dz (Rs: the reference at t). With ``hold`` the
-    rate limiters' torques w.tau_hold are applied, else the saturated commands."""
+    t: float, t_step: float, k: int, z, Rs, m: ChainModel, c, u: ChainUncertain,
+    w: ChainScratch, first: bool, dt: float, hold: bool, dz,
+) -> bool:  # fmt: skip
+    """dz/dt at stage time t of step k into dz (Rs: the reference at t). At the ``first``
+    stage of a step of ``dt`` the rate limiters (if any) move their torques w.tau_hold towards
+    the commands and hold them over the step; with ``hold`` (the later stages) those are
+    applied, else the saturated commands. Returns ``hold``."""
     chain_measure(k, t, t_step, z, u, w)
     cc.chain_control(c, z, w.xm, Rs, dz, w.tau_cmd)
+    if first and m.rate_limited:  # the limiters act once per step, on the commanded torques
+        for i in range(w.act.shape[0]):
+            w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * dt, m.max_torque[i])
+            w.act[i] = w.tau_hold[i]
+        hold = True
     for i in range(w.tau.shape[0]):
         if hold:
             w.tau[i] = w.tau_hold[i]
@@ -168,6 +175,7 @@ def chain_loop_rhs(
     chain_params_at(t, t_step, m.plant.links, u, w.work.links)
     varying = u.param_terms.shape[0] > 0
     ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, varying)
+    return hold
 
 
 @jit
@@ -191,30 +199,6 @@ def chain_record_row(row: int, t: float, z, dz, Rs, c, w: ChainScratch, rec) -> 
 
 
 @jit_inline
-def chain_observe(
-    k: int, t: float, z, Rs, m: ChainModel, c, u: ChainUncertain, w: ChainScratch,
-    st: Stepping, dz, row: int, rec, acc,
-) -> bool:  # fmt: skip
-    """Stage 1 of step k (Rs: every joint's reference at t_k): dz, the rate limiters, the
-    metrics per joint, and record row ``row`` (none if negative). Returns whether the rate
-    limiters' torques are held over the step."""
-    hold = False  # (a bool variable: the literal False would type a second copy)
-    chain_loop_rhs(t, t, k, z, Rs, m, c, u, hold, w, dz)
-    if m.rate_limited:  # the limiter acts once per step, on the commanded torques
-        for i in range(w.act.shape[0]):
-            w.tau_hold[i] = actuator(w.tau_cmd[i], w.act[i], m.max_rate[i] * st.dt, m.max_torque[i])
-            w.act[i] = w.tau[i] = w.tau_hold[i]
-        hold = True
-        # the held torques change only the plant's rates (the law's came before the torque)
-        ch.chain_rhs(z, w.tau, w.d_link, w.d_motor, m.plant, w.work, dz, u.param_terms.shape[0] > 0)
-    for i in range(w.act.shape[0]):
-        mt.accumulate(acc[i], t, z[4 * i] - Rs[i, 0], w.tau[i], st.ss_from)
-    if row >= 0:
-        chain_record_row(row, t, z, dz, Rs, c, w, rec)
-    return hold
-
-
-@jit_inline
 def chain_references(t: float, m: ChainModel, w: ChainScratch) -> tuple[int, int, int]:
     """w.R = every joint's reference at the RK4 stage times t, t + dt/2, t + dt; returns the
     rows of w.R that hold them (the loop hands one to each stage: an array cannot be returned
@@ -224,19 +208,24 @@ def chain_references(t: float, m: ChainModel, w: ChainScratch) -> tuple[int, int
 
 
 @jit_inline
-def chain_first_stage(
-    k: int, t: float, z, refs, m: ChainModel, c, u: ChainUncertain, w: ChainScratch,
-    st: Stepping, dz, row: int, rec, acc,
+def chain_stage(
+    s: int, k: int, t: float, t_step: float, z, r: int, m: ChainModel, c, u: ChainUncertain,
+    w: ChainScratch, st: Stepping, dz, row: int, rec, acc, hold: bool,
 ) -> bool:  # fmt: skip
-    return chain_observe(k, t, z, w.R[refs[0]], m, c, u, w, st, dz, row, rec, acc)
+    """RK4 stage s of step k (the reference in row r of w.R): ``chain_loop_rhs``; at stage 0
+    (t = t_step) also the rate limiters, the metrics per joint, and record row ``row`` (none
+    if negative). Returns whether the rate limiters' torques are held over the step."""
+    Rs = w.R[r]
+    hold = chain_loop_rhs(t, t_step, k, z, Rs, m, c, u, w, s == 0, st.dt, hold, dz)
+    if s == 0:
+        for i in range(w.act.shape[0]):
+            mt.accumulate(acc[i], t, z[4 * i] - Rs[i, 0], w.tau[i], st.ss_from)
+        if row >= 0:
+            chain_record_row(row, t, z, dz, Rs, c, w, rec)
+    return hold
 
 
-@jit_inline
-def chain_stage(t, t_step, k, z, r: int, m: ChainModel, c, u, hold: bool, w: ChainScratch, dz):
-    chain_loop_rhs(t, t_step, k, z, w.R[r], m, c, u, hold, w, dz)
-
-
-run_steps = rk4.loop(chain_references, chain_first_stage, chain_stage)  # the chain's RK4 loop
+run_steps = rk4.loop(chain_references, chain_stage)  # the chain's RK4 loop
 
 
 def _no_terms() -> np.ndarray:
@@ -330,8 +319,8 @@ class ChainSystem:
         z = np.ascontiguousarray(z, dtype=np.float64)
         m = self.model(1.0)
         Rs = self.reference(t)
-        chain_loop_rhs(float(t), float(t), 0, z, Rs, m, self.ctrl, self.uncertain, False,
-                       self.scratch, dz)  # fmt: skip
+        chain_loop_rhs(float(t), float(t), 0, z, Rs, m, self.ctrl, self.uncertain, self.scratch,
+                       False, 0.0, False, dz)  # fmt: skip
         return dz
 
     def observe(self, k, t, dt, z, every, ss_from, rec, acc, row0=0) -> None:

@@ -1,18 +1,22 @@
 """The one RK4 loop of every plant: plants are parts, chosen at compile time.
 
 A plant family is a NamedTuple class of its loop model (``single_link.LoopModel``,
-``chain.ChainModel``) with three compiled functions; ``loop(references, observe, rhs)`` makes
-the family's compilation of the one loop below, in which the three are constants that numba
-inlines (as the controller's parts are inlined into them):
+``chain.ChainModel``) with two compiled functions; ``loop(references, stage)`` makes the
+family's compilation of the one loop below, in which the two are constants that numba inlines
+(as the controller's parts are inlined into them):
 
 - ``references(t, m, w) -> refs``: the reference at the RK4 stage times t, t + h/2, t + h,
   as ``refs[0]``, ``refs[1]``, ``refs[2]`` in whatever form the plant's stages take it (the
   single link: the values; the chain: rows of its scratch array, since code compiled without
   NRT cannot return an array);
-- ``observe(k, t, z, refs, m, c, u, w, st, dz, row, rec, acc) -> hold``: stage 1 of step k
-  (dz = f(t_k, z_k)), the actuator's once-per-step state (rate limit), the metrics pass and
-  record row ``row`` (none if negative); returns what the actuator holds over the step;
-- ``rhs(t, t_step, k, z, r, m, c, u, hold, w, dz)``: dz/dt at a later stage.
+- ``stage(s, k, t, t_step, z, r, m, c, u, w, st, dz, row, rec, acc, hold) -> hold``: dz/dt at
+  stage s of step k (stage time t, the step's start t_step). Stage 0 also sets the actuator's
+  once-per-step state (a rate limit) before the plant's rates, and makes the metrics pass and
+  record row ``row`` (none if negative); it returns whether the actuator holds its torques over
+  the step, which the later stages get as ``hold``.
+
+The four stages are one call in a loop, so the closed loop is inlined and compiled once per
+kind (it was twice, the first stage apart: the chain's kinds then compiled in 30-50 s).
 
 What the loop does itself is the same for every plant: the step countdown of the recorder, the
 tableau of ``fjm_cli.core.integrator``, and the divergence test. It is compiled without
@@ -59,7 +63,7 @@ def _part(*args: Any) -> Any:
 
 
 # the names of the parts in _run_steps; each family's loop has its own (``loop``)
-references = observe = rhs = _part
+references = stage = _part
 
 
 def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc):
@@ -93,28 +97,33 @@ def _run_steps(z, k_start: int, k_stop: int, m, c, u, w, st: Stepping, rec, acc)
             next_row += 1
             next_k += record_every
         refs = references(t, m, w)
-        hold = observe(k, t, z, refs, m, c, u, w, st, K0, row, rec, acc)
-        if error_beyond(acc, st.error_bound):
-            return ERROR_BOUND, k
-        if st.observe_only:
-            return OK, k
+        hold = False
         prev = K0
-        for i in range(nz):
-            zn[i] = z[i]
-        for s in range(1, N_STAGES):
-            stage_argument(s, dt, z, prev, zn, zs)
-            r = refs[1] if s < 3 else refs[2]
-            rhs(t + RK4_C[s] * dt, t, k, zs, r, m, c, u, hold, w, Ks)
-            prev = Ks
+        for s in range(N_STAGES):
+            if s == 0:
+                x, dz, r = z, K0, refs[0]
+            else:
+                stage_argument(s, dt, z, prev, zn, zs)
+                x, dz = zs, Ks
+                r = refs[1] if s < 3 else refs[2]
+            hold = stage(s, k, t + RK4_C[s] * dt, t, x, r, m, c, u, w, st, dz, row, rec, acc, hold)
+            if s == 0:
+                if error_beyond(acc, st.error_bound):
+                    return ERROR_BOUND, k
+                if st.observe_only:
+                    return OK, k
+                for i in range(nz):
+                    zn[i] = z[i]
+            prev = dz
         if finish_step(dt, z, zn, Ks, bound):
             return DIVERGED, k + 1
     return OK, k_stop
 
 
-def loop(references: Any, observe: Any, rhs: Any) -> Any:
+def loop(references: Any, stage: Any) -> Any:
     """The RK4 loop compiled with these plant parts: ``_run_steps`` with them as its globals
-    ``references``, ``observe`` and ``rhs``."""
-    names = dict(_run_steps.__globals__, references=references, observe=observe, rhs=rhs)
+    ``references`` and ``stage``."""
+    names = dict(_run_steps.__globals__, references=references, stage=stage)
     fn = types.FunctionType(_run_steps.__code__, names, "run_steps")
     fn.__qualname__, fn.__doc__ = "run_steps", _run_steps.__doc__
     return jit_loop(fn)

@@ -148,26 +148,32 @@ def closed_loop_rhs(
     m: LoopModel,
     c: NamedTuple,
     u: Uncertain,
-    tau_hold: float,
-    xm: np.ndarray,
+    w: Scratch,
+    first: bool,
+    dt: float,
+    hold: bool,
     dz: np.ndarray,
-) -> tuple[float, float, float, float]:
+) -> tuple[tuple[float, float, float, float], bool]:
     """dz/dt at stage time t of step k (started at t_step) into dz; r = the reference
     derivatives 0..4 at t. The controller ``c`` sees the measured state and writes its own
     rates; the actuator limits its torque; the plant (1) gets the applied torque.
 
-    ``tau_hold`` (not NaN) is the rate-limited torque held over the step. Returns
-    (tau, tau_cmd, d_link, d_motor)."""
-    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, u.friction, xm)
-    tau_cmd = ctl.control(c, t, z, xm, r, dz)
-    if tau_hold == tau_hold:  # not NaN: held over the step by the rate limiter
-        tau = tau_hold
+    At the ``first`` stage of a step of ``dt`` a rate limiter (if any) moves its torque w.act[0]
+    towards the command and holds it over the step; with ``hold`` (the later stages) w.act[0] is
+    the applied torque. Returns ((tau, tau_cmd, d_link, d_motor), hold)."""
+    d_link, d_motor = measure(k, t, t_step, z, u.torque_terms, u.held, u.held_k0, u.friction, w.xm)
+    tau_cmd = ctl.control(c, t, z, w.xm, r, dz)
+    if first and m.max_rate < np.inf:  # the rate limiter acts once per step, on the command
+        w.act[0] = actuator(tau_cmd, w.act[0], m.max_rate * dt, m.max_torque)
+        hold = True
+    if hold:
+        tau = w.act[0]
     elif m.max_torque < np.inf:
         tau = min(m.max_torque, max(-m.max_torque, tau_cmd))
     else:
         tau = tau_cmd
     plant_rates(t, t_step, z, m, u, tau, d_link, d_motor, dz)
-    return tau, tau_cmd, d_link, d_motor
+    return (tau, tau_cmd, d_link, d_motor), hold
 
 
 @jit_inline
@@ -205,11 +211,19 @@ def record_row(
 
 
 @jit_inline
-def observe(
+def references(t: float, m: LoopModel, w: Scratch) -> tuple:
+    """The reference derivatives 0..4 at t, t + dt/2 and t + dt (the RK4 stage times)."""
+    return reference_stages(t, m.ref_kind, m.ref_terms, m.ref_offset, m.rot)
+
+
+@jit_inline
+def stage(
+    s: int,
     k: int,
     t: float,
+    t_step: float,
     z: np.ndarray,
-    refs: tuple,
+    r: tuple,
     m: LoopModel,
     c: NamedTuple,
     u: Uncertain,
@@ -219,40 +233,20 @@ def observe(
     row: int,
     rec: np.ndarray,
     acc: np.ndarray,
-) -> float:
-    """Stage 1 of step k: dz = f(t_k, z_k) (refs[0]: the reference at t_k), the actuator state
-    (rate limit), the metrics, and row ``row`` of the record buffer (none if negative). Returns
-    the torque held over the step (NaN: none)."""
-    r = refs[0]
-    tau_hold = np.nan
-    # one inlined copy of the closed loop here (each copy is a type inference of the controller
-    # at compile time): with a rate limit, the plant's rates are redone with the held torque;
-    # the controller's do not depend on the applied torque
-    out = closed_loop_rhs(t, t, k, z, r, m, c, u, np.nan, w.xm, dz)
-    if m.max_rate < np.inf:  # the rate limiter acts once per step, on the commanded torque
-        tau_hold = actuator(out[1], w.act[0], m.max_rate * st.dt, m.max_torque)
-        w.act[0] = tau_hold
-        plant_rates(t, t, z, m, u, tau_hold, out[2], out[3], dz)
-        out = (tau_hold, out[1], out[2], out[3])
-    mt.accumulate(acc, t, z[0] - r[0], out[0], st.ss_from)
-    if row >= 0:
-        record_row(row, t, z, dz, out, r, m, c, u.param_terms, w.xm, rec)
-    return tau_hold
+    hold: bool,
+) -> bool:
+    """RK4 stage s of step k: ``closed_loop_rhs``; at stage 0 (t = t_step) also the rate
+    limiter, the metrics, and row ``row`` of the record buffer (none if negative). Returns
+    whether the rate limiter holds its torque w.act[0] over the step."""
+    out, hold = closed_loop_rhs(t, t_step, k, z, r, m, c, u, w, s == 0, st.dt, hold, dz)
+    if s == 0:
+        mt.accumulate(acc, t, z[0] - r[0], out[0], st.ss_from)
+        if row >= 0:
+            record_row(row, t, z, dz, out, r, m, c, u.param_terms, w.xm, rec)
+    return hold
 
 
-@jit_inline
-def references(t: float, m: LoopModel, w: Scratch) -> tuple:
-    """The reference derivatives 0..4 at t, t + dt/2 and t + dt (the RK4 stage times)."""
-    return reference_stages(t, m.ref_kind, m.ref_terms, m.ref_offset, m.rot)
-
-
-@jit_inline
-def stage_rhs(t, t_step, k, z, r, m: LoopModel, c, u: Uncertain, tau_hold, w: Scratch, dz):
-    """``closed_loop_rhs`` at a later RK4 stage (the torque held over the step, if any)."""
-    closed_loop_rhs(t, t_step, k, z, r, m, c, u, tau_hold, w.xm, dz)
-
-
-run_steps = rk4.loop(references, observe, stage_rhs)  # the single link's RK4 loop
+run_steps = rk4.loop(references, stage)  # the single link's RK4 loop
 
 
 @dataclass
@@ -301,7 +295,10 @@ class LoopSystem:
         z = np.ascontiguousarray(z, dtype=np.float64)
         t = float(t)
         r = self.reference(t)
-        closed_loop_rhs(t, t, 0, z, r, self.model, self.ctrl, self.uncertain, np.nan, self.xm, dz)
+        closed_loop_rhs(
+            t, t, 0, z, r, self.model, self.ctrl, self.uncertain, self.scratch, False, 0.0, False,
+            dz,
+        )  # fmt: skip
         return dz
 
     def stepping_model(self, dt: float) -> LoopModel:
