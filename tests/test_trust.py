@@ -478,19 +478,21 @@ def test_validation_errors_say_the_field_on_the_first_line(tmp_path: Path) -> No
 
 def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path) -> None:
     """Item 16: kill -9 of a pool worker: the sweep restarts the pool, runs the lost points
-    again and finishes with every row."""
+    again and finishes with every row. Points of 400,000 steps, so that the sweep still runs
+    when its first row is written (of 4,000 steps, CI's floors once finished all 16 between two
+    looks for a worker)."""
     out = tmp_path / "s"
     proc = subprocess.Popen(
         [*FJM, "sweep", str(tiny), "-p", "controller.gains.k1=0.5:3:16", "--out", str(out),
-         "-j", "2", "--batch", "1", "--set", "simulation.duration=4",
-         "--set", "simulation.steady_state_from=1"],
+         "-j", "2", "--batch", "1", "--set", "simulation.duration=40",
+         "--set", "simulation.dt=1e-4", "--set", "simulation.steady_state_from=1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "CI": "true", "PYTHONFAULTHANDLER": "1"},
     )  # fmt: skip
     killed = False
     deadline = time.monotonic() + 120
     while not killed and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+        time.sleep(0.05)
         done = len(rows(out / "results.csv")) if (out / "results.csv").exists() else 0
         kids = _children(proc.pid)
         if done >= 1 and kids:
