@@ -12,12 +12,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 # typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
-# fresh caches, one process per kind, on 2026-12-20 (the code of a54440f; the chain's kinds on
-# 2026-12-23, after its first stage was inlined), and rounded up
+# fresh caches, one process per kind, on 2026-12-20 (the code of a54440f), and rounded up; the
+# chain's kinds scaled on 2026-12-23 by what the RK4 loop's one stage call saved them
+# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine)
 ABOUT = {
     "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
-    "chain neural": 35, "chain model-neural": 55, "chain pd": 30, "chain none": 30,
+    "chain neural": 20, "chain model-neural": 35, "chain pd": 15, "chain none": 15,
     "batched": 35, "batched-chain": 60,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
