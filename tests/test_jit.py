@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 import os
 import shutil
 import subprocess
@@ -187,6 +188,43 @@ def test_the_scope_copy_is_installed_by_the_first_compile_only():
         "njit(lambda x: x + 1)(1)\n"
         "from numba.core.inline_closurecall import InlineWorker\n"
         "print(getattr(InlineWorker.inline_ir, '_fjm_cheap', False))\n"
+        "from numba.core.codegen import CPUCodeLibrary as L\n"
+        "print(getattr(L._optimize_functions, '_fjm_once', False))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "True"], out.stdout + out.stderr
+    assert out.stdout.split() == ["False", "True", "True"], out.stdout + out.stderr
+
+
+def test_the_batched_loop_alone_is_optimised_once(tmp_path):
+    """In a fresh cache: numba's function passes run for the scalar loop and its callees and
+    not for the batched loop (``_one_optimisation_pipeline``), and the batch still gives each
+    point's scalar metrics bit for bit (as tests/test_batch.py checks on many drawn cases)."""
+    code = (
+        "import json\n"
+        "from numba.core import codegen\n"
+        "from fjm_cli.core import jit\n"
+        "ran = set()\n"
+        "own = codegen.CPUCodeLibrary._optimize_functions\n"
+        "def passes(self, m):\n"
+        "    ran.add(self.name)\n"
+        "    return own(self, m)\n"
+        "codegen.CPUCodeLibrary._optimize_functions = passes\n"
+        "jit._one_optimisation_pipeline()\n"
+        "from fjm_cli.io.config import validate\n"
+        "from fjm_cli.sim.batch import run_batch\n"
+        "from fjm_cli.sim.simulation import simulate\n"
+        "sim = {'dt': 1e-3, 'duration': 0.05, 'steady_state_from': 0.0}\n"
+        "exps = [validate({'name': f'p{k}', 'simulation': sim,\n"
+        "                  'controller': {'gains': {'k1': k}}}) for k in (1.0, 2.0)]\n"
+        "batch = run_batch(exps)\n"
+        "alone = [simulate(e, record=False).metrics for e in exps]\n"
+        "print(json.dumps([sorted(ran), batch == alone]))\n"
+    )
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path)}
+    env.pop("FJM_LLVM_FUNCTION_PASSES", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=600)  # fmt: skip
+    ran, same = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "run_steps" in ran, ran  # the scalar loop kept numba's function passes
+    assert _jit.BATCH_LOOP_NAME not in ran, ran
+    assert same, "the batch's metrics differ from the scalar runs'"

@@ -107,13 +107,61 @@ def _cheap_scope_copies() -> None:
     worker.inline_ir = inline_ir
 
 
+_ONE_PIPELINE_DONE = False
+# the compiled functions optimised once (their numba library's name): the batched loops
+BATCH_LOOP_NAME = "batch_run"  # (fjm_cli.loops.batched.batch_loop names both so)
+ONE_PIPELINE = frozenset({BATCH_LOOP_NAME})
+
+
+def _one_optimisation_pipeline() -> None:
+    """Optimise the batched loops once, not twice (numba 0.59-0.68's ``CPUCodeLibrary``;
+    ``tests/test_jit.py`` checks it).
+
+    numba runs LLVM's function simplification pipeline at O3 on each function of a library as
+    it is added (``_optimize_functions``, on numba's raw IR), and then the per-module O3
+    pipeline on the linked module, which runs the same simplification again inside its
+    inliner, and the vectorisers. On the raw IR of the batched loops the first run is the dear
+    one: the batched chain loop spent 11.4 s in it, 7.1 s of them in SROA on its 3,499 allocas,
+    against 3.1 s for the whole module pipeline after it (LLVM's pass timings). For the
+    libraries in ONE_PIPELINE the module pipeline does that work alone. Without fast-math no
+    LLVM pass may change a floating-point result, so the bits are the same (the test compiles
+    a batch both ways); the machine code differs, and the batches ran as fast or faster
+    (docs/speed.md). The scalar loops keep numba's two runs: without the first, the chain's
+    PD ran 1.5x slower. ``FJM_LLVM_FUNCTION_PASSES=1`` keeps numba's own for every function."""
+    global _ONE_PIPELINE_DONE
+    if _ONE_PIPELINE_DONE:  # once per process
+        return
+    _ONE_PIPELINE_DONE = True
+    if os.environ.get("FJM_LLVM_FUNCTION_PASSES") == "1":
+        return
+    if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
+        return
+    from numba.core import codegen
+
+    library = codegen.CPUCodeLibrary
+    if getattr(library._optimize_functions, "_fjm_once", False):
+        return
+    original = library._optimize_functions
+
+    def optimize_functions(self, ll_module) -> None:
+        if self.name not in ONE_PIPELINE:
+            return original(self, ll_module)
+        # what numba's does besides the function passes: the layout the module pipeline needs
+        ll_module.data_layout = self._codegen._data_layout
+
+    optimize_functions._fjm_once = True
+    optimize_functions._fjm_original = original
+    library._optimize_functions = optimize_functions
+
+
 class _OnFirstCompile(numba.core.event.Listener):
-    """Installs ``_cheap_scope_copies`` when numba first compiles (its "numba:compile" event
-    fires on a cache miss only): importing numba's inliner costs some 50 ms, which a run that
-    loads everything from the cache need not pay."""
+    """Installs ``_cheap_scope_copies`` and ``_one_optimisation_pipeline`` when numba first
+    compiles (its "numba:compile" event fires on a cache miss only): importing numba's inliner
+    costs some 50 ms, which a run that loads everything from the cache need not pay."""
 
     def on_start(self, event: numba.core.event.Event) -> None:
         _cheap_scope_copies()
+        _one_optimisation_pipeline()
 
     def on_end(self, event: numba.core.event.Event) -> None:
         pass

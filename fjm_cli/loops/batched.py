@@ -38,7 +38,7 @@ from fjm_cli.controllers.exact import ExactCtl, exact_law
 from fjm_cli.core import metrics as mt
 from fjm_cli.core.approximators import CHEBYSHEV, N_INPUTS
 from fjm_cli.core.integrator import N_STAGES, RK4_A, RK4_B, RK4_C
-from fjm_cli.core.jit import jit_batch, jit_inline
+from fjm_cli.core.jit import BATCH_LOOP_NAME, jit_batch, jit_inline
 from fjm_cli.core.trig import LIMIT, cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.rk4 import DIVERGED, ERROR_BOUND, OK
 from fjm_cli.plants.single_link import PlantParams
@@ -808,8 +808,8 @@ def batch_loop(references: Any, rhs: Any, observe: Any) -> Any:
     """The batched loop compiled with a family's parts: ``_batch_steps`` with them as its
     globals (as ``loops.rk4.loop`` makes the scalar loop of each plant family)."""
     names = dict(_batch_steps.__globals__, references=references, rhs=rhs, observe=observe)
-    fn = types.FunctionType(_batch_steps.__code__, names, "batch_run")
-    fn.__qualname__, fn.__doc__ = "batch_run", _batch_steps.__doc__
+    fn = types.FunctionType(_batch_steps.__code__, names, BATCH_LOOP_NAME)
+    fn.__qualname__, fn.__doc__ = BATCH_LOOP_NAME, _batch_steps.__doc__
     return jit_batch(fn)
 
 
