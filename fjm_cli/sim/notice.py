@@ -14,12 +14,13 @@ from pathlib import Path
 # typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
 # fresh caches, one process per kind, on 2026-12-20 (the code of a54440f), and rounded up; the
 # chain's kinds scaled on 2026-12-23 by what the RK4 loop's one stage call saved them
-# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine)
+# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine), and the
+# batched loops by what optimising them once saved (0.79-0.84x)
 ABOUT = {
     "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
     "chain neural": 20, "chain model-neural": 35, "chain pd": 15, "chain none": 15,
-    "batched": 35, "batched-chain": 60,
+    "batched": 30, "batched-chain": 50,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
