@@ -476,6 +476,36 @@ def test_validation_errors_say_the_field_on_the_first_line(tmp_path: Path) -> No
     assert "bad.yaml" in first and ("controller.gains.k1" in first or "plant.x" in first), first
 
 
+def test_a_sweep_killed_while_making_its_folder_starts_again(tmp_path: Path, tiny: Path) -> None:
+    """A kill between the folder's manifest and its spec (CI's floors once, inside a
+    campaign) leaves the temporary of either: fjm's own, named with the dead writer's pid.
+    The same command again removes it and runs; a live writer's temporary, or a file of the
+    user's, still make fjm refuse the folder."""
+    from fjm_cli.io.atomic import MANIFEST, write_manifest
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    args = [*FJM, "sweep", str(tiny), "-p", "controller.gains.k1=1:2:2", "-q"]
+    for i, leftover in enumerate([f".{MANIFEST}", ".sweep.yaml"]):
+        out = tmp_path / f"s{i}"
+        out.mkdir()
+        (out / ".fjm-lock").touch()
+        if leftover == ".sweep.yaml":
+            write_manifest(out, "sweep")  # as the killed sweep had
+        stale = out / f"{leftover}.fjm-{dead.pid}-abc123.tmp"
+        stale.write_text("half")
+        r = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert not stale.exists() and len(rows(out / "results.csv")) == 2
+    for i, other in enumerate([f".sweep.yaml.fjm-{os.getpid()}-abc123.tmp", "notes.txt"]):
+        out = tmp_path / f"t{i}"
+        out.mkdir()
+        (out / other).write_text("mine")
+        r = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True)
+        assert r.returncode == 2 and "not empty and not a sweep folder" in r.stderr, r.stderr
+        assert (out / other).read_text() == "mine"
+
+
 def test_a_killed_worker_does_not_take_the_sweep_down(tmp_path: Path, tiny: Path) -> None:
     """Item 16: kill -9 of a pool worker: the sweep restarts the pool, runs the lost points
     again and finishes with every row. Points of 400,000 steps, so that the sweep still runs
