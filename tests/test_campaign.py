@@ -120,6 +120,35 @@ def test_common_random_numbers_and_a_draw_rerun_alone(tmp_path, space):
     assert not (out / "draws" / "extra").exists()
 
 
+def test_a_campaign_killed_while_making_its_folders_starts_again(tmp_path, space):
+    """Killed right after a folder's manifest (the campaign's, or a controller's sweep under
+    runs/): the temporary of its next file, fjm's own by its dead writer's pid, is removed and
+    the same command runs (CI's floors once refused: "not empty and not a sweep folder")."""
+    import shutil
+
+    from fjm_cli.io.atomic import write_manifest
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    args = ["campaign", "paper/cnn", "--space", space, "--draws", 2, "--no-plots", "-q", *SHORT]
+    fresh = tmp_path / "fresh"  # killed after the campaign's manifest
+    fresh.mkdir()
+    write_manifest(fresh, "campaign")
+    (fresh / f".campaign.yaml.fjm-{dead.pid}-x1.tmp").write_text("half")
+    done = tmp_path / "done"  # killed after a sweep's manifest
+    assert fjm(*args, "--out", done).exit_code == 0
+    sweep = done / "runs" / "paper-cnn"
+    for f in sweep.iterdir():
+        if f.name not in {".fjm.json", ".fjm-lock"}:
+            shutil.rmtree(f) if f.is_dir() else f.unlink()
+    (sweep / f".sweep.yaml.fjm-{dead.pid}-x2.tmp").write_text("half")
+    for out in (fresh, done):
+        r = fjm(*args, "--out", out)
+        assert r.exit_code == 0, r.output
+        assert not list(out.rglob(f"*.fjm-{dead.pid}-*.tmp"))
+        assert len(rows(out)) == 2
+
+
 def test_the_same_seed_gives_the_same_rows_with_one_and_two_jobs_and_resumes(tmp_path, space):
     args = ["campaign", "baselines/pd", "paper/cnn", "--space", space, "--draws", 6,
             "--no-plots", "-q", *SHORT]  # fmt: skip

@@ -114,6 +114,24 @@ def test_best_yaml_reproduces_its_trial_bit_for_bit(tmp_path):
     assert r.exit_code == 0 and (out / "sweep_scatter_itae.png").is_file()
 
 
+def test_a_study_killed_while_making_its_folder_starts_again(tmp_path):
+    """Killed right after the folder's manifest: the temporary of its next file, fjm's own
+    by its dead writer's pid, is removed and the same command runs."""
+    from fjm_cli.io.atomic import write_manifest
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "t"
+    out.mkdir()
+    write_manifest(out, "tune")
+    stale = out / f".sweep.yaml.fjm-{dead.pid}-x1.tmp"
+    stale.write_text("half")
+    r = invoke("tune", base_file(tmp_path), "--param", "controller.gains.k1=0.5..3.0",
+               "--trials", 2, "-j", 1, "-q", "--out", out)  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert not stale.exists() and len(rows(out)) == 2
+
+
 def test_kill_and_resume_equals_an_uninterrupted_study(tmp_path):
     base = base_file(tmp_path, 4.0)
     args = [

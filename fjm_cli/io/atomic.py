@@ -65,6 +65,14 @@ def clean_stale(folder: Path, name: str) -> list[Path]:
     return removed
 
 
+def clean_start(folder: Path, names: tuple[str, ...]) -> None:
+    """Remove what a study killed while it made ``folder`` left of the files it writes first
+    (``names``): their temporaries, fjm's own by their dead writer's pid. The same command
+    then starts the study again; a live writer's temporaries and every other file stay."""
+    for name in names:
+        clean_stale(folder, name)
+
+
 def _prefix(name: str, old: bool = False) -> str:
     return f".{name}.fjm-{'old-' if old else ''}{os.getpid()}-"
 

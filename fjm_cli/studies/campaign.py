@@ -322,7 +322,7 @@ def run_campaign(
 ) -> Campaign:
     """Run (or continue) a campaign into ``out``: per experiment a sweep of the draws under
     ``out/runs/NAME``; then ``results.csv``, ``campaign.json`` and ``campaign.md``."""
-    from fjm_cli.io.atomic import MANIFEST, check_target, write_manifest
+    from fjm_cli.io.atomic import MANIFEST, check_target, clean_start, write_manifest
 
     if not 1 <= draws <= MAX_DRAWS:
         raise CampaignError(f"--draws {draws}: needs 1..{MAX_DRAWS}")
@@ -350,8 +350,10 @@ def run_campaign(
                 raise CampaignError(
                     f"{out}: holds a campaign with other {key}; choose another --out"
                 )
-    elif out.exists() and any(f.name != MANIFEST for f in out.iterdir()):
-        raise CampaignError(f"{out}: not empty and not a campaign folder; choose another --out")
+    else:
+        clean_start(out, (MANIFEST, mfile.name))  # of a campaign killed while it made it
+        if out.exists() and any(f.name != MANIFEST for f in out.iterdir()):
+            raise CampaignError(f"{out}: not empty and not a campaign folder; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, "campaign")
     write_text(mfile, dump_yaml(manifest))

@@ -447,7 +447,7 @@ class SweepFolder:
     def prepare(self, points: Points) -> dict[int, dict[str, str]]:
         """Create or check the folder; return the finished rows by point index that match the
         spec (``self.dropped`` counts those that did not)."""
-        from fjm_cli.io.atomic import MANIFEST, check_target, clean_stale, write_manifest
+        from fjm_cli.io.atomic import MANIFEST, check_target, clean_start, write_manifest
 
         check_target(self.folder)
         spec_file = self.folder / SPEC
@@ -467,10 +467,7 @@ class SweepFolder:
                     )
             self.lock()
         else:
-            # a sweep killed while it made its folder leaves a temporary of either file: its
-            # own, named with the dead writer's pid, so it is removed and the sweep starts
-            for name in (MANIFEST, SPEC):
-                clean_stale(self.folder, name)
+            clean_start(self.folder, (MANIFEST, SPEC))  # a sweep killed while it made it
             if self.folder.is_dir() and any(
                 f.name not in {LOCK, MANIFEST} for f in self.folder.iterdir()
             ):

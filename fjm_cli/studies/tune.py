@@ -395,7 +395,7 @@ def _result_rows(sf: SweepFolder) -> int:
 
 
 def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
-    from fjm_cli.io.atomic import MANIFEST, check_target
+    from fjm_cli.io.atomic import MANIFEST, check_target, clean_start
 
     check_target(out)
     if out.exists() and not out.is_dir():
@@ -417,6 +417,7 @@ def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
                 )
         sf.lock()
         return
+    clean_start(out, (MANIFEST, "sweep.yaml", TUNE))  # of a study killed while it made it
     if out.is_dir() and any(p.name not in {LOCK, MANIFEST} for p in out.iterdir()):
         raise TuneError(f"{out}: not empty and not a tune folder")
     sf.lock()
