@@ -117,6 +117,8 @@ def test_best_yaml_reproduces_its_trial_bit_for_bit(tmp_path):
 def test_a_study_killed_while_making_its_folder_starts_again(tmp_path):
     """Killed right after the folder's manifest: the temporary of its next file, fjm's own
     by its dead writer's pid, is removed and the same command runs."""
+    import shutil
+
     from fjm_cli.io.atomic import write_manifest
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -126,10 +128,20 @@ def test_a_study_killed_while_making_its_folder_starts_again(tmp_path):
     write_manifest(out, "tune")
     stale = out / f".sweep.yaml.fjm-{dead.pid}-x1.tmp"
     stale.write_text("half")
-    r = invoke("tune", base_file(tmp_path), "--param", "controller.gains.k1=0.5..3.0",
-               "--trials", 2, "-j", 1, "-q", "--out", out)  # fmt: skip
+    args = ["tune", base_file(tmp_path), "--param", "controller.gains.k1=0.5..3.0", "--trials",
+            2, "-j", 1, "-q"]  # fmt: skip
+    r = invoke(*args, "--out", out)
     assert r.exit_code == 0, r.output
     assert not stale.exists() and len(rows(out)) == 2
+    # killed after the study's manifest (tune.yaml), before the sweep's: it is written again
+    again = tmp_path / "again"
+    assert invoke(*args, "--out", again).exit_code == 0
+    for f in again.iterdir():
+        if f.name not in {".fjm.json", ".fjm-lock", "tune.yaml"}:
+            shutil.rmtree(f) if f.is_dir() else f.unlink()
+    r = invoke(*args, "--out", again)
+    assert r.exit_code == 0, r.output
+    assert (again / "sweep.yaml").is_file() and len(rows(again)) == 2
 
 
 def test_kill_and_resume_equals_an_uninterrupted_study(tmp_path):

@@ -416,14 +416,16 @@ def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
                     f"{out}: holds a study with a different {what}; choose another --out"
                 )
         sf.lock()
+        if not (out / "sweep.yaml").is_file():  # killed between the two: the same study's
+            write_text(out / "sweep.yaml", dump_yaml(sf.manifest()))
         return
-    clean_start(out, (MANIFEST, "sweep.yaml", TUNE))  # of a study killed while it made it
+    clean_start(out, (MANIFEST, TUNE, "sweep.yaml"))  # of a study killed while it made it
     if out.is_dir() and any(p.name not in {LOCK, MANIFEST} for p in out.iterdir()):
         raise TuneError(f"{out}: not empty and not a tune folder")
     sf.lock()
     write_manifest(out, "tune")
+    write_text(f, dump_yaml(manifest))  # first: it makes the folder this study's
     write_text(out / "sweep.yaml", dump_yaml(sf.manifest()))
-    write_text(f, dump_yaml(manifest))
 
 
 def _count(prog: TuneProgress, trials: list, spec: TuneSpec) -> None:
