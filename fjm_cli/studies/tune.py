@@ -35,6 +35,7 @@ from fjm_cli.io.atomic import write_manifest, write_text
 from fjm_cli.io.config import dump_yaml, load_yaml, set_path, validate
 from fjm_cli.studies.sweep import (
     LOCK,
+    SPEC,
     Param,
     RestartingPool,
     Spec,
@@ -416,16 +417,15 @@ def _prepare(out: Path, manifest: dict[str, Any], sf: SweepFolder) -> None:
                     f"{out}: holds a study with a different {what}; choose another --out"
                 )
         sf.lock()
-        if not (out / "sweep.yaml").is_file():  # killed between the two: the same study's
-            write_text(out / "sweep.yaml", dump_yaml(sf.manifest()))
-        return
-    clean_start(out, (MANIFEST, TUNE, "sweep.yaml"))  # of a study killed while it made it
-    if out.is_dir() and any(p.name not in {LOCK, MANIFEST} for p in out.iterdir()):
-        raise TuneError(f"{out}: not empty and not a tune folder")
-    sf.lock()
-    write_manifest(out, "tune")
-    write_text(f, dump_yaml(manifest))  # first: it makes the folder this study's
-    write_text(out / "sweep.yaml", dump_yaml(sf.manifest()))
+    else:
+        clean_start(out, (MANIFEST, TUNE, SPEC))  # of a study killed while it made it
+        if out.is_dir() and any(p.name not in {LOCK, MANIFEST} for p in out.iterdir()):
+            raise TuneError(f"{out}: not empty and not a tune folder")
+        sf.lock()
+        write_manifest(out, "tune")
+        write_text(f, dump_yaml(manifest))  # first: it makes the folder this study's
+    if not (out / SPEC).is_file():  # a new study, or one killed before the sweep's spec
+        write_text(out / SPEC, dump_yaml(sf.manifest()))
 
 
 def _count(prog: TuneProgress, trials: list, spec: TuneSpec) -> None:
