@@ -337,6 +337,54 @@ def test_diverged_lanes_are_dropped_and_the_rest_keep_their_bits(
     assert sum(m["status"] == "diverged" for m in got) >= 9
 
 
+@pytest.mark.parametrize("chain", [False, True], ids=["single-link", "chain"])
+def test_padded_and_aligned_lanes_keep_every_bit(monkeypatch, chain):
+    """A batch of 13 points runs on 16 lanes (copies of the last point fill them up to a
+    multiple of LANE_STEP), every array starting at an ALIGN-byte boundary, through a
+    compaction (which pads again): every point equals its scalar run, with its own random
+    streams, and the copies' results are not reported."""
+    from fjm_cli.loops import batched
+
+    if chain:  # nine of thirteen leave a divergence bound, at their times
+        exps = chain_varied(13, 8, 2, "neural", torques=True, held=True)
+        for i in range(13):
+            d = exps[i].to_dict()
+            d["simulation"]["error_bound"] = None
+            d["simulation"]["divergence_bound"] = 0.13 + 0.01 * i if i < 9 else 1e6
+            exps[i] = validate(d)
+    else:
+        exps = varied(13, 5, torques=True, held=True)
+        for i in range(9):  # nine of thirteen start off the reference, at their times
+            d = exps[i].to_dict()
+            d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
+            exps[i] = validate(d)
+    seen: list[tuple[int, bool]] = []
+    run = batch.bc.chain_batch_run if chain else batch.batch_run
+
+    def spy(Z, k0, k1, n, dt, P, W):
+        # (an empty array is never read, and numpy gives it no address of its own)
+        arrays = [Z, *(a for a in (*P, *W) if isinstance(a, np.ndarray) and a.size)]
+        seen.append((Z.shape[1], all(a.ctypes.data % batch.ALIGN == 0 for a in arrays)))
+        return run(Z, k0, k1, n, dt, P, W)
+
+    kept: list[int] = []
+
+    def compact_spy(Z, P, W, keep, *family):
+        kept.append(keep.size)
+        return batched.compact(Z, P, W, keep, *family)
+
+    monkeypatch.setattr(batch, "PAD_FROM", 2)
+    monkeypatch.setattr(batch, "COMPACT_EVERY", 500)
+    monkeypatch.setattr(batch, "compact", compact_spy)
+    monkeypatch.setattr(batch.bc if chain else batch, "chain_batch_run" if chain else "batch_run",
+                        spy)  # fmt: skip
+    got = batch.run_batch(exps)
+    assert got == [simulate(e, record=False).metrics for e in exps]  # every metric, bit for bit
+    assert seen[0] == (16, True) and all(aligned for _, aligned in seen)
+    assert kept and all(n % batch.LANE_STEP == 0 for n in kept)  # compacted, and padded again
+    assert {m["status"] for m in got} == {"ok", "diverged"}
+
+
 def chain_varied(
     n: int, seed: int, links: int = 2, control: str = "neural", refs: bool = False,
     torques: bool = False, drift: bool = False, held: bool = False,

@@ -60,6 +60,15 @@ MAX_LANES = 128
 # Steps between checks for diverged lanes: once half the lanes are done, the batch goes on
 # with the others only (a diverged lane would otherwise compute to the end, unread)
 COMPACT_EVERY = 4096
+# The start of every array of a batch, in bytes: a 512-bit vector's width, and a cache line's.
+# numpy aligns to 16 bytes, so three of four 512-bit loads of a lane loop straddled two cache
+# lines; aligned, the paper CNN's batch ran about 15 % faster (docs/speed.md "Aligned lanes")
+ALIGN = 64
+# Lanes come in multiples of LANE_STEP (a batch of 16 or more points gets copies of its last
+# point, whose results are dropped): each row of a lane array then starts aligned too. The paper
+# CNN's 50 points ran at 131 ns a lane-step, against 95 for 56 lanes
+LANE_STEP = 8
+PAD_FROM = 16
 
 
 # What the batched loop reads (``_params`` and ``batch_run``), by path prefix. A point is batched
@@ -440,12 +449,43 @@ def _error_bound(e: Experiment) -> float:
     return np.inf if e.simulation.error_bound is None else e.simulation.error_bound
 
 
+def padded(lanes: np.ndarray) -> np.ndarray:
+    """``lanes`` (ascending) and, from PAD_FROM lanes, copies of its last up to a multiple of
+    LANE_STEP: a copy computes what its original does, bit for bit, so its results are the
+    original's and the lanes' arithmetic does not change."""
+    n = lanes.size
+    if n < PAD_FROM or n % LANE_STEP == 0:
+        return lanes
+    return np.concatenate([lanes, np.full(-n % LANE_STEP, lanes[-1])])
+
+
+def aligned(a: np.ndarray) -> np.ndarray:
+    """``a`` (C-contiguous) whose first element is at a multiple of ALIGN bytes: ``a`` itself,
+    or a copy. The numbers are the same; only their addresses move."""
+    if a.flags.c_contiguous and a.ctypes.data % ALIGN == 0:
+        return a
+    buf = np.empty(a.nbytes + ALIGN, dtype=np.uint8)
+    start = -buf.ctypes.data % ALIGN
+    out = buf[start : start + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
+
+
+def aligned_fields(t: Any) -> Any:
+    """The NamedTuple ``t`` (a batch's parameters or work) with its arrays ``aligned``."""
+    return type(t)(*(aligned(f) if isinstance(f, np.ndarray) else f for f in t))
+
+
 def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     """The metrics (metrics.json content) of experiments sharing one ``batch_key``."""
     s = exps[0].simulation
-    B = len(exps)
+    n_points = len(exps)
+    lanes = padded(np.arange(n_points))  # the point of each lane
+    B = lanes.size
     chain = exps[0].is_chain
-    P, Z = _chain_params(exps) if chain else _params(exps)
+    lane_exps = [exps[i] for i in lanes]
+    P, Z = _chain_params(lane_exps) if chain else _params(lane_exps)
+    P, Z = aligned_fields(P), aligned(Z)
     held = P.held
     rows = min(s.n_steps, COMPACT_EVERY) + 1 if held else 0  # of W.H: a chunk and the final row
     if chain:
@@ -458,16 +498,19 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
     else:
         W = new_work(Z.shape[0], P.nb, B, rows)
         run, shared, work, finish = batch_run, bl.SHARED, None, mt.finalize
+    W = aligned_fields(W)
     # each point's own random signals, drawn chunk by chunk as its scalar run draws them
     streams = [HeldStream(e) for e in exps] if held else []
-    lanes = np.arange(B)  # the point of each lane
-    out: list[dict[str, Any] | None] = [None] * B
+    out: list[dict[str, Any] | None] = [None] * n_points
     k = 0
     while k < s.n_steps:
         stop = min(s.n_steps, k + COMPACT_EVERY)
         last = stop if stop < s.n_steps else stop + 1  # (+ the final sample's row)
+        drawn = -1  # a point's copies are next to it: its rows are drawn once
         for b, point in enumerate(lanes if held else ()):
-            W.H[: last - k, :, b] = streams[point].rows(k, last - 1)
+            if point != drawn:
+                rows_k, drawn = streams[point].rows(k, last - 1), point
+            W.H[: last - k, :, b] = rows_k
         live = run(Z, k, stop, s.n_steps, s.dt, P, W)
         if k == 0:  # compiled now (or loaded): no notice needs to say it again
             with contextlib.suppress(OSError):
@@ -477,8 +520,9 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
             done = np.flatnonzero(W.active == 0)
             for b in done:
                 out[lanes[b]] = _metrics(W, b, s, finish)
-            keep = np.flatnonzero(W.active != 0)
+            keep = padded(np.flatnonzero(W.active != 0))
             Z, P, W = compact(Z, P, W, keep, shared, work)
+            Z, P, W = aligned(Z), aligned_fields(P), aligned_fields(W)
             lanes = lanes[keep]
         if live == 0:
             break
