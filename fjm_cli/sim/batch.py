@@ -61,12 +61,13 @@ MAX_LANES = 128
 # with the others only (a diverged lane would otherwise compute to the end, unread)
 COMPACT_EVERY = 4096
 # The start of every array of a batch, in bytes: a 512-bit vector's width, and a cache line's.
-# numpy aligns to 16 bytes, so three of four 512-bit loads of a lane loop straddled two cache
-# lines; aligned, the paper CNN's batch ran about 15 % faster (docs/speed.md "Aligned lanes")
+# numpy starts an array on a 16-byte boundary, and a 512-bit load from it then straddles two
+# cache lines; aligned, a 64-point paper-CNN batch ran 1.3x faster (docs/speed.md "Aligned
+# lanes")
 ALIGN = 64
-# Lanes come in multiples of LANE_STEP (a batch of 16 or more points gets copies of its last
-# point, whose results are dropped): each row of a lane array then starts aligned too. The paper
-# CNN's 50 points ran at 131 ns a lane-step, against 95 for 56 lanes
+# Lanes come in multiples of LANE_STEP (a batch of PAD_FROM or more points gets copies of its
+# last point, whose results are dropped): each row of a lane array then starts aligned too. 50
+# paper-CNN points took 131 ns a point and step unpadded, 109 on 56 lanes
 LANE_STEP = 8
 PAD_FROM = 16
 
