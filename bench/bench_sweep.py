@@ -26,18 +26,18 @@ CONFIG = ROOT / "configs" / "paper" / "cnn.yaml"
 
 def simd_mix() -> dict[str, int]:
     """Packed (vector) against scalar double-precision arithmetic in the machine code of the
-    batched loop, compiled afresh (numba shows no assembly for cached code)."""
+    paper CNN's batched loop, compiled afresh (numba shows no assembly for cached code)."""
     import re
 
     from numba import njit
 
     from fjm_cli.core.jit import HAS_NOALIAS
     from fjm_cli.io.config import validate
-    from fjm_cli.loops.batched import batch_run, new_work
+    from fjm_cli.loops.batched import NEURAL, batch_runs, new_work
     from fjm_cli.sim import batch
 
     opts = {"noalias": True} if HAS_NOALIAS else {}
-    fresh = njit(error_model="numpy", _nrt=False, **opts)(batch_run.py_func)
+    fresh = njit(error_model="numpy", _nrt=False, **opts)(batch_runs[NEURAL].py_func)
     exps = [validate({"name": f"p{i}", "simulation": {"dt": 1e-3, "duration": 0.002,
                       "steady_state_from": 0.0}}) for i in range(2)]  # fmt: skip
     P, Z = batch._params(exps)

@@ -240,9 +240,11 @@ def test_model_neural_inertia_reaches_its_bounds_in_the_batch():
         }
         exps.append(validate(d))  # fmt: skip
     assert len({batch.batch_key(e) for e in exps}) == 1
-    from fjm_cli.loops.batched import batch_run, new_work
+    from fjm_cli.loops.batched import MODEL_NEURAL, batch_runs, new_work
 
     P, Z = batch._params(exps)
+    assert P.law == MODEL_NEURAL
+    batch_run = batch_runs[P.law]
     W = new_work(Z.shape[0], P.nb, len(exps))
     n = exps[0].simulation.n_steps
     batch_run(Z, 0, n, n, exps[0].simulation.dt, P, W)
@@ -359,7 +361,8 @@ def test_padded_and_aligned_lanes_keep_every_bit(monkeypatch, chain):
             d["plant"]["initial_state"] = [0.04 + 0.01 * i, 0.0, 0.0, 0.0]
             exps[i] = validate(d)
     seen: list[tuple[int, bool]] = []
-    run = batch.bc.chain_batch_run if chain else batch.batch_run
+    loops = batch.bc.chain_batch_runs if chain else batch.batch_runs
+    run = loops[batch.NEURAL]
 
     def spy(Z, k0, k1, n, dt, P, W):
         # (an empty array is never read, and numpy gives it no address of its own)
@@ -376,8 +379,7 @@ def test_padded_and_aligned_lanes_keep_every_bit(monkeypatch, chain):
     monkeypatch.setattr(batch, "PAD_FROM", 2)
     monkeypatch.setattr(batch, "COMPACT_EVERY", 500)
     monkeypatch.setattr(batch, "compact", compact_spy)
-    monkeypatch.setattr(batch.bc if chain else batch, "chain_batch_run" if chain else "batch_run",
-                        spy)  # fmt: skip
+    monkeypatch.setitem(loops, batch.NEURAL, spy)
     got = batch.run_batch(exps)
     assert got == [simulate(e, record=False).metrics for e in exps]  # every metric, bit for bit
     assert seen[0] == (16, True) and all(aligned for _, aligned in seen)
@@ -506,8 +508,9 @@ def test_without_noalias_the_same_bits():
     """The batched loop compiled without the private noalias flag (the fallback) agrees."""
     from numba import njit
 
-    from fjm_cli.loops.batched import batch_run, new_work
+    from fjm_cli.loops.batched import NEURAL, batch_runs, new_work
 
+    batch_run = batch_runs[NEURAL]
     exps = varied(6, 2)
     P, Z = batch._params(exps)
     plain = njit(error_model="numpy", _nrt=False)(batch_run.py_func)
@@ -520,6 +523,25 @@ def test_without_noalias_the_same_bits():
         results.append((z, W.acc.copy(), W.steps.copy()))
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_each_law_has_a_batched_loop_of_its_own_that_warm_compiles():
+    """One batched loop per plant family and law, each under its own name in numba's cache
+    (two loops of the same argument types must not share a cache entry), and ``fjm warm``'s
+    lists name exactly these loops; the families' names select all of a family's."""
+    from fjm_cli.loops import batched as bl
+    from fjm_cli.sim import warm
+
+    link = {bl.LAW_NAMES[law] for law in bl.batch_runs}
+    chain = {bl.LAW_NAMES[law] for law in batch.bc.chain_batch_runs}
+    assert link == set(warm.BATCH_LAWS) and chain == set(warm.CHAIN_BATCH_LAWS)
+    names = [f.py_func.__qualname__ for f in (*bl.batch_runs.values(),
+                                              *batch.bc.chain_batch_runs.values())]  # fmt: skip
+    assert len(set(names)) == len(link) + len(chain) and "batch_run_chain_pd" in names
+    assert [warm.short_name(n) for n in warm.select(["batched-chain"])] == [
+        f"batched-chain-{law}" for law in warm.CHAIN_BATCH_LAWS
+    ]
+    assert len(warm.select(["batched", "batched-neural"])) == len(link)
 
 
 def test_run_many_batches_what_it_can_and_runs_the_rest_alone():

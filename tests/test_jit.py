@@ -209,6 +209,12 @@ def test_the_batched_loop_alone_is_optimised_once(tmp_path):
         "    ran.add(self.name)\n"
         "    return own(self, m)\n"
         "codegen.CPUCodeLibrary._optimize_functions = passes\n"
+        "made = set()\n"
+        "own_finalize = codegen.CPUCodeLibrary.finalize\n"
+        "def finalize(self):\n"
+        "    made.add(self.name)\n"
+        "    return own_finalize(self)\n"
+        "codegen.CPUCodeLibrary.finalize = finalize\n"
         "jit._one_optimisation_pipeline()\n"
         "from fjm_cli.io.config import validate\n"
         "from fjm_cli.sim.batch import run_batch\n"
@@ -218,13 +224,15 @@ def test_the_batched_loop_alone_is_optimised_once(tmp_path):
         "                  'controller': {'gains': {'k1': k}}}) for k in (1.0, 2.0)]\n"
         "batch = run_batch(exps)\n"
         "alone = [simulate(e, record=False).metrics for e in exps]\n"
-        "print(json.dumps([sorted(ran), batch == alone]))\n"
+        "print(json.dumps([sorted(ran), sorted(made), batch == alone]))\n"
     )
     env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path)}
     env.pop("FJM_LLVM_FUNCTION_PASSES", None)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True, timeout=600)  # fmt: skip
-    ran, same = json.loads(out.stdout.strip().splitlines()[-1])
+    ran, made, same = json.loads(out.stdout.strip().splitlines()[-1])
     assert "run_steps" in ran, ran  # the scalar loop kept numba's function passes
-    assert _jit.BATCH_LOOP_NAME not in ran, ran
+    # the paper CNN's batched loop was compiled, without them, and no other batched loop was
+    assert [n for n in made if _jit.one_pipeline(n)] == ["batch_run_link_neural"], made
+    assert not [n for n in ran if _jit.one_pipeline(n)], ran
     assert same, "the batch's metrics differ from the scalar runs'"

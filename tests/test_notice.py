@@ -29,7 +29,7 @@ def test_a_sweep_says_which_loop_its_workers_compile(tmp_path, monkeypatch, caps
     from fjm_cli.io.config import validate
     from fjm_cli.sim import batch, notice
 
-    markers = {"batched": tmp_path / "b", "batched-chain": tmp_path / "bc"}
+    markers = {"batched-neural": tmp_path / "b", "batched-chain-neural": tmp_path / "bc"}
     monkeypatch.setattr(notice, "batch_marker", markers.__getitem__)
     monkeypatch.setattr(notice, "_marker", lambda exp: tmp_path / "scalar")
     monkeypatch.delenv("CI", raising=False)
@@ -44,11 +44,11 @@ def test_a_sweep_says_which_loop_its_workers_compile(tmp_path, monkeypatch, caps
         notice.announce(exp, batched)
         return capsys.readouterr().err
 
-    assert "compile the batched-chain loop first" in said(chain, True)
+    assert "compile the batched-chain-neural loop first" in said(chain, True)
     assert "compile the chain neural loop first" in said(chain, False)
     assert "fjm warm" in said(single, True)
     batch.run_batch([single, single])
-    assert markers["batched"].exists() and not markers["batched-chain"].exists()
+    assert markers["batched-neural"].exists() and not markers["batched-chain-neural"].exists()
     assert said(single, True) == ""
     monkeypatch.setenv("CI", "true")  # (and never in CI logs)
     assert said(chain, True) == ""

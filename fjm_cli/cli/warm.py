@@ -14,7 +14,8 @@ def warm(
         list[str] | None,
         typer.Argument(
             help="Short names: neural, model-neural, exact, pd, none, chain-neural, chain-pd, "
-            "..., batched, batched-chain. All if none.",
+            "..., batched-neural, batched-chain-pd, ... (one batched loop per law), or batched "
+            "and batched-chain for all of a family's. All if none.",
             metavar="KIND",
         ),
     ] = None,

@@ -108,9 +108,14 @@ def _cheap_scope_copies() -> None:
 
 
 _ONE_PIPELINE_DONE = False
-# the compiled functions optimised once (their numba library's name): the batched loops
-BATCH_LOOP_NAME = "batch_run"  # (fjm_cli.loops.batched.batch_loop names both so)
-ONE_PIPELINE = frozenset({BATCH_LOOP_NAME})
+# the compiled functions optimised once (their numba library's name): the batched loops,
+# named BATCH_LOOP_NAME and BATCH_LOOP_NAME_<family>_<law> (fjm_cli.loops.batched.batch_loops)
+BATCH_LOOP_NAME = "batch_run"
+
+
+def one_pipeline(name: str) -> bool:
+    """Whether numba's library ``name`` is a batched loop's, optimised once."""
+    return name == BATCH_LOOP_NAME or name.startswith(BATCH_LOOP_NAME + "_")
 
 
 def _one_optimisation_pipeline() -> None:
@@ -123,10 +128,11 @@ def _one_optimisation_pipeline() -> None:
     inliner, and the vectorisers. On the raw IR of the batched loops the first run is the dear
     one: the batched chain loop spent 11.4 s in it, 7.1 s of them in SROA on its 3,499 allocas,
     against 3.1 s for the whole module pipeline after it (LLVM's pass timings). For the
-    libraries in ONE_PIPELINE the module pipeline does that work alone. Without fast-math no
-    LLVM pass may change a floating-point result, so the bits are the same (a batch still
-    equals its points' scalar runs, which keep numba's pipeline: tests/test_batch.py, and
-    tests/test_jit.py in a fresh cache); the machine code differs, and the batches ran within
+    libraries that ``one_pipeline`` names, the module pipeline does that work alone. Without
+    fast-math no LLVM pass may change a floating-point result, so the bits are the same (a
+    batch still equals its points' scalar runs, which keep numba's pipeline:
+    tests/test_batch.py, and tests/test_jit.py in a fresh cache); the machine code differs, and
+    the batches ran within
     the noise of numba's build or faster (docs/speed.md). The scalar loops keep numba's two
     runs: without the first, the chain's PD ran 1.5x slower. ``FJM_LLVM_FUNCTION_PASSES=1``
     keeps numba's own for every function (the cache does not tell the two builds apart: they
@@ -147,7 +153,7 @@ def _one_optimisation_pipeline() -> None:
     original = library._optimize_functions
 
     def optimize_functions(self, ll_module) -> None:
-        if self.name not in ONE_PIPELINE:
+        if not one_pipeline(self.name):
             return original(self, ll_module)
         # what numba's does besides the function passes: the layout the module pipeline needs
         ll_module.data_layout = self._codegen._data_layout

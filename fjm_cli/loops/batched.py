@@ -137,6 +137,13 @@ N_TMP = 35
 # BatchParams.law (and ChainBatchParams.law): controllers.neural (the paper's), pd,
 # model_neural, none (tau = 0), exact (backstepping with the true model)
 NEURAL, PD, MODEL_NEURAL, NONE, EXACT = range(5)
+LAW_NAMES = {NEURAL: "neural", PD: "pd", MODEL_NEURAL: "model-neural", NONE: "none",
+             EXACT: "exact"}  # fmt: skip
+# The law of a batched loop: each law has a loop of its own (``batch_loops``), which reads LAW
+# as a constant, so that numba types and compiles only its own law (the paper CNN's loop then
+# compiles in 4.4 s instead of 11.0 s for all five laws in one; docs/speed.md "A batched loop
+# per law"). This module's value is only the default of functions not made for one law.
+LAW = NEURAL
 # rows of BatchParams.mn: ``controllers.model_neural.ModelNeuralCtl``'s b0, c0, k0, J0, sigma,
 # tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, its 4 input scales, lam, beta, p0, lo, v0
 # and ratio
@@ -200,14 +207,14 @@ def batch_rhs(
         for i in range(4):
             for b in range(B):
                 X[i, b] = Z[i, b]
-    if P.law == PD:
+    if LAW == PD:  # (LAW: the law this loop was made for, a constant; ``batch_loops``)
         batch_pd(X, Rs, P, T)
-    elif P.law == EXACT:
+    elif LAW == EXACT:
         batch_exact(X, Rs, P, T)
-    elif P.law == NONE:
+    elif LAW == NONE:
         for b in range(B):
             T[TAU, b] = 0.0
-    elif P.law == MODEL_NEURAL:
+    elif LAW == MODEL_NEURAL:
         batch_model_neural(X, Z, Rs, P, W, dZ)
     else:
         batch_neural(X, Z, 4, Rs, P, W, dZ)
@@ -804,16 +811,44 @@ def _batch_steps(
     return n_active
 
 
-def batch_loop(references: Any, rhs: Any, observe: Any) -> Any:
+def batch_loop(references: Any, rhs: Any, observe: Any, name: str = BATCH_LOOP_NAME) -> Any:
     """The batched loop compiled with a family's parts: ``_batch_steps`` with them as its
-    globals (as ``loops.rk4.loop`` makes the scalar loop of each plant family)."""
+    globals (as ``loops.rk4.loop`` makes the scalar loop of each plant family). ``name`` is its
+    name in numba's cache, which must differ between loops of the same arguments' types."""
     names = dict(_batch_steps.__globals__, references=references, rhs=rhs, observe=observe)
-    fn = types.FunctionType(_batch_steps.__code__, names, BATCH_LOOP_NAME)
-    fn.__qualname__, fn.__doc__ = BATCH_LOOP_NAME, _batch_steps.__doc__
+    fn = types.FunctionType(_batch_steps.__code__, names, name)
+    fn.__qualname__, fn.__doc__ = name, _batch_steps.__doc__
     return jit_batch(fn)
 
 
-batch_run = batch_loop(batch_references, batch_rhs, batch_observe)  # the single link's
+def for_law(part: Any, law: int) -> Any:
+    """The inlined part ``part`` with its global LAW bound to ``law`` (the module's other
+    globals as they are now: call this after the last part it calls is defined)."""
+    f = part.py_func
+    names = dict(f.__globals__, LAW=law)
+    fn = types.FunctionType(f.__code__, names, f.__name__, f.__defaults__, f.__closure__)
+    fn.__qualname__, fn.__doc__ = f.__qualname__, f.__doc__
+    return jit_inline(fn)
+
+
+def batch_loops(family: str, references: Any, rhs: Any, observe: Any, laws: Any) -> dict:
+    """A family's batched loops, one per law of ``laws``, each compiled on its first use:
+    {law: loop}, the loop named ``batch_run_<family>_<law>`` in numba's cache."""
+    return {
+        law: batch_loop(
+            references,
+            for_law(rhs, law),
+            observe,
+            f"{BATCH_LOOP_NAME}_{family}_{LAW_NAMES[law].replace('-', '_')}",
+        )
+        for law in laws
+    }
+
+
+# the single link's, by law (``BatchParams.law``)
+batch_runs = batch_loops(
+    "link", batch_references, batch_rhs, batch_observe, (NEURAL, PD, MODEL_NEURAL, NONE, EXACT)
+)
 
 
 # BatchParams fields shared by every point (the rest have the points as their last axis)

@@ -37,16 +37,18 @@ from fjm_cli.core.jit import jit_inline
 from fjm_cli.core.trig import LIMIT, cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.batched import (
     E1,
+    LAW,
     MODEL_NEURAL,
     N_TMP,
     NEURAL,
+    NONE,
     OK,
     PD,
     TAU,
     TRIG,
     batch_accumulate,
     batch_basis,
-    batch_loop,
+    batch_loops,
     batch_neural,
     batch_term,
     stop_lane,
@@ -338,20 +340,20 @@ def chain_batch_rhs(
     chain_batch_torques(t, t_step, hrow, P, W)
     T = W.tmp
     size = 3 * P.nb + 1
-    if P.law == PD:
+    if LAW == PD:  # (LAW: the law this loop was made for, a constant; ``batch_loops``)
         chain_batch_jets(Rs, P, W)
-    elif P.law == MODEL_NEURAL:
+    elif LAW == MODEL_NEURAL:
         chain_batch_model_neural(X, Z, Rs, P, W, dZ)
     for i in range(n):
-        if P.law == MODEL_NEURAL:
+        if LAW == MODEL_NEURAL:
             for b in range(B):
                 T[TAU, b] = W.jl[JL_TAU, i, b]
-        elif P.law == NEURAL:  # controllers.chain.neural_chain_control
+        elif LAW == NEURAL:  # controllers.chain.neural_chain_control
             for j in range(4):
                 for b in range(B):
                     W.xj[j, b] = X[4 * i + j, b]
             batch_neural(W.xj, Z, 4 * n + i * size, Rs[i], P, W, dZ)
-        elif P.law == PD:  # controllers.chain.pd_chain_law, joint i
+        elif LAW == PD:  # controllers.chain.pd_chain_law, joint i
             for b in range(B):
                 k, J = P.links[ch.STIFFNESS, i, b], P.links[ch.MOTOR_INERTIA, i, b]
                 q = Rs[i, 0, b]
@@ -594,7 +596,11 @@ def chain_batch_observe(
     return stopped
 
 
-chain_batch_run = batch_loop(chain_batch_references, chain_batch_rhs, chain_batch_observe)
+# the chain's, by law (``ChainBatchParams.law``)
+chain_batch_runs = batch_loops(
+    "chain", chain_batch_references, chain_batch_rhs, chain_batch_observe,
+    (NEURAL, PD, MODEL_NEURAL, NONE),
+)  # fmt: skip
 
 
 def new_chain_work(n: int, nz: int, nb: int, P: ChainBatchParams, held_rows: int = 0):

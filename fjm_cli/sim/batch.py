@@ -34,7 +34,7 @@ from fjm_cli.loops.batched import (
     NONE,
     PD,
     BatchParams,
-    batch_run,
+    batch_runs,
     compact,
     new_work,
 )
@@ -72,7 +72,7 @@ LANE_STEP = 8
 PAD_FROM = 16
 
 
-# What the batched loop reads (``_params`` and ``batch_run``), by path prefix. A point is batched
+# What the batched loop reads (``_params`` and ``batch_runs``), by path prefix. A point is batched
 # only if every field it sets (every leaf that differs from the defaults of its kinds) is one
 # of these; anything else, including fields added to the experiment file later, runs scalar.
 BATCH_READS = (
@@ -495,10 +495,10 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
         def work(P: Any) -> Any:
             return bc.new_chain_work(n, nz, nb, P, rows)
 
-        W, run, shared, finish = work(P), bc.chain_batch_run, bc.SHARED, chain_metrics
+        W, run, shared, finish = work(P), bc.chain_batch_runs[P.law], bc.SHARED, chain_metrics
     else:
         W = new_work(Z.shape[0], P.nb, B, rows)
-        run, shared, work, finish = batch_run, bl.SHARED, None, mt.finalize
+        run, shared, work, finish = batch_runs[P.law], bl.SHARED, None, mt.finalize
     W = aligned_fields(W)
     # each point's own random signals, drawn chunk by chunk as its scalar run draws them
     streams = [HeldStream(e) for e in exps] if held else []
@@ -515,7 +515,7 @@ def run_batch(exps: list[Experiment]) -> list[dict[str, Any]]:
         live = run(Z, k, stop, s.n_steps, s.dt, P, W)
         if k == 0:  # compiled now (or loaded): no notice needs to say it again
             with contextlib.suppress(OSError):
-                notice.batch_marker("batched-chain" if chain else "batched").touch()
+                notice.batch_marker(notice.batch_name(exps[0])).touch()
         k = stop
         if k < s.n_steps and 0 < live <= lanes.size // 2:  # drop the diverged lanes
             done = np.flatnonzero(W.active == 0)

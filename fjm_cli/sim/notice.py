@@ -20,7 +20,9 @@ ABOUT = {
     "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
     "chain neural": 20, "chain model-neural": 35, "chain pd": 15, "chain none": 15,
-    "batched": 30, "batched-chain": 50,
+    "batched-neural": 10, "batched-model-neural": 15, "batched-pd": 10, "batched-exact": 10,
+    "batched-none": 10, "batched-chain-neural": 15, "batched-chain-model-neural": 20,
+    "batched-chain-pd": 15, "batched-chain-none": 10,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
@@ -63,11 +65,17 @@ def compiling(exp) -> Iterator[None]:
         marker.touch()
 
 
-def batch_marker(family: str) -> Path:
-    """The marker of a batched loop (``batched`` or ``batched-chain``, ``fjm warm``'s names)."""
+def batch_name(exp) -> str:
+    """The batched loop that runs ``exp`` in a batch, by ``fjm warm``'s names: one per plant
+    family and law (``batched-neural``, ``batched-chain-pd``, ...)."""
+    return f"batched-{'chain-' if exp.is_chain else ''}{exp.controller.kind}"
+
+
+def batch_marker(name: str) -> Path:
+    """The marker of the batched loop ``name`` (``batch_name``)."""
     from fjm_cli.core import jit as _jit
 
-    return _jit.cache_dir() / f"compiled-{family}"
+    return _jit.cache_dir() / f"compiled-{name}"
 
 
 def announce(exp, batched: bool) -> None:
@@ -80,7 +88,7 @@ def announce(exp, batched: bool) -> None:
         from fjm_cli.sim.batch import batch_key
 
         if batch_key(exp) is not None:
-            name = "batched-chain" if exp.is_chain else "batched"
+            name = batch_name(exp)
             marker = batch_marker(name)
     if marker.exists():
         return

@@ -39,9 +39,19 @@ def _kinds() -> dict[str, dict]:
 
 
 KINDS: dict[str, dict] = _kinds()
-BATCH = "batched loop (single link: neural, model-neural, pd, exact, none)"
-CHAIN_BATCH = "batched chain loop (chain: neural, model-neural, pd, none)"
-BATCHES = {BATCH: "batched", CHAIN_BATCH: "batched-chain"}  # their short names
+# the batched loops, one per law (``loops.batched.batch_runs``, ``loops.batched_chain.
+# chain_batch_runs``; tests/test_batch.py checks the lists): {name: short name}, and the short
+# names of their two families, which name every loop of the family
+BATCH_LAWS = ("neural", "model-neural", "pd", "exact", "none")
+CHAIN_BATCH_LAWS = ("neural", "model-neural", "pd", "none")
+BATCHES = {
+    **{f"batched loop (single link, {law})": f"batched-{law}" for law in BATCH_LAWS},
+    **{f"batched loop (chain, {law})": f"batched-chain-{law}" for law in CHAIN_BATCH_LAWS},
+}
+FAMILIES = {
+    "batched": [n for n, short in BATCHES.items() if not short.startswith("batched-chain-")],
+    "batched-chain": [n for n, short in BATCHES.items() if short.startswith("batched-chain-")],
+}
 
 
 SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
@@ -65,10 +75,13 @@ def compile_kind(name: str) -> tuple[str, float]:
     t0 = time.perf_counter()
     if name in BATCHES:
         from fjm_cli.io.config import validate
-        from fjm_cli.sim.batch import run_batch
+        from fjm_cli.sim.batch import batch_key, run_batch
 
-        chain = {"plant": {"kind": "chain", "links": [LINK, LINK]}} if name == CHAIN_BATCH else {}
-        run_batch([validate({"name": f"p{i}", "simulation": SIM, **chain}) for i in range(2)])
+        family, law = BATCHES[name].removeprefix("batched-"), name.split(", ")[-1][:-1]
+        scalar = KINDS[f"{'chain' if family.startswith('chain-') else 'single-link'} {law}"]
+        exps = [validate({**scalar, "name": f"p{i}", "simulation": SIM}) for i in range(2)]
+        assert batch_key(exps[0]) is not None, f"{name}: its experiment does not batch"
+        run_batch(exps)
     else:
         from fjm_cli.sim.simulation import simulate
 
@@ -84,8 +97,9 @@ def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
 
 
 def short_name(name: str) -> str:
-    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batches ->
-    ``batched`` and ``batched-chain``: the names ``fjm warm`` takes."""
+    """``single-link neural`` -> ``neural``, ``chain pd`` -> ``chain-pd``, the batched loops
+    -> ``batched-neural``, ``batched-chain-pd``, ...: the names ``fjm warm`` takes (and
+    ``batched`` and ``batched-chain`` for each family's)."""
     if name in BATCHES:
         return BATCHES[name]
     plant, _, kind = name.partition(" ")
@@ -98,11 +112,11 @@ def select(wanted: list[str]) -> list[str]:
     every = [*KINDS, *BATCHES]
     if not wanted:
         return every
-    by_short = {short_name(n): n for n in every}
+    by_short = {short_name(n): [n] for n in every} | FAMILIES
     bad = [w for w in wanted if w not in by_short]
     if bad:
         raise ValueError(f"unknown kind {bad[0]!r}; choose from {', '.join(by_short)}")
-    return [by_short[w] for w in dict.fromkeys(wanted)]
+    return list(dict.fromkeys(n for w in wanted for n in by_short[w]))
 
 
 def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
