@@ -132,11 +132,10 @@ def _one_optimisation_pipeline() -> None:
     fast-math no LLVM pass may change a floating-point result, so the bits are the same (a
     batch still equals its points' scalar runs, which keep numba's pipeline:
     tests/test_batch.py, and tests/test_jit.py in a fresh cache); the machine code differs, and
-    the batches ran within
-    the noise of numba's build or faster (docs/speed.md). The scalar loops keep numba's two
-    runs: without the first, the chain's PD ran 1.5x slower. ``FJM_LLVM_FUNCTION_PASSES=1``
-    keeps numba's own for every function (the cache does not tell the two builds apart: they
-    give the same bits)."""
+    the batches ran within the noise of numba's build or faster (docs/speed.md). The scalar
+    loops keep numba's two runs: without the first, the chain's PD ran 1.5x slower.
+    ``FJM_LLVM_FUNCTION_PASSES=1`` keeps numba's own for every function (the cache does not
+    tell the two builds apart: they give the same bits)."""
     global _ONE_PIPELINE_DONE
     if _ONE_PIPELINE_DONE:  # once per process
         return

@@ -141,8 +141,9 @@ LAW_NAMES = {NEURAL: "neural", PD: "pd", MODEL_NEURAL: "model-neural", NONE: "no
              EXACT: "exact"}  # fmt: skip
 # The law of a batched loop: each law has a loop of its own (``batch_loops``), which reads LAW
 # as a constant, so that numba types and compiles only its own law (the paper CNN's loop then
-# compiles in 4.4 s instead of 11.0 s for all five laws in one; docs/speed.md "A batched loop
-# per law"). This module's value is only the default of functions not made for one law.
+# compiles in 4.4-4.9 s, against 11.0-12.9 s for all five laws in one; docs/speed.md "A
+# batched loop per law"). This module's value is only the default of functions not made for
+# one law.
 LAW = NEURAL
 # rows of BatchParams.mn: ``controllers.model_neural.ModelNeuralCtl``'s b0, c0, k0, J0, sigma,
 # tf, adapt_J (1.0 or 0.0), J_gain, J_min, J_max, its 4 input scales, lam, beta, p0, lo, v0

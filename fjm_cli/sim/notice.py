@@ -14,8 +14,9 @@ from pathlib import Path
 # typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
 # fresh caches, one process per kind, on 2026-12-20 (the code of a54440f), and rounded up; the
 # chain's kinds scaled on 2026-12-23 by what the RK4 loop's one stage call saved them
-# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine), and the
-# batched loops by what optimising them once saved (0.79-0.84x)
+# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine); the
+# batched loops, one per law since 2026-12-24, at about twice their compile times in fresh
+# caches on that day's quicker machine (3.7-8.1 s single-link, 6.5-13.7 s chain)
 ABOUT = {
     "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
