@@ -646,6 +646,27 @@ def test_warm_is_a_command_and_its_help_compiles_nothing(tmp_path: Path) -> None
     assert r.exit_code == 0 and "none:" in r.output
 
 
+def test_warm_says_loaded_only_when_numba_compiled_nothing(tmp_path: Path) -> None:
+    """`fjm warm none` compiles into a fresh cache, then loads from it; with numba's own cache
+    files gone (another checkout of the same sources, or a new modification time, misses
+    numba's cache while fjm's markers stay) it says that it compiled, not that it loaded."""
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache")}
+
+    def warm() -> str:
+        out = subprocess.run([sys.executable, "-m", "fjm_cli.sim.warm", "none"], env=env,
+                             capture_output=True, text=True, timeout=600)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        return next(line for line in out.stdout.splitlines() if line.startswith("  none:"))
+
+    assert "(" not in warm()  # compiled
+    assert warm().endswith("(loaded from the cache)")
+    index = list((tmp_path / "cache").rglob("*.nbi"))
+    assert index
+    for f in index:
+        f.unlink()
+    assert "(compiled: numba's cache did not hold it" in warm()
+
+
 def test_the_api_takes_sets_and_overlays_like_the_cli(tmp_path: Path) -> None:
     """simulate(..., sets=[...]) is --set (a shipped name, a file or a dict), the same run."""
     import fjm_cli

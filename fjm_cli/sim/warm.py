@@ -67,8 +67,20 @@ def _marker(name: str):
     return notice._marker(validate({**KINDS[name], "simulation": SIM}))
 
 
-def compile_kind(name: str) -> tuple[str, float]:
-    """(name, seconds) of the first run of ``name``: its compile time, or its cache load."""
+def compile_kind(name: str) -> tuple[str, float, bool]:
+    """(name, seconds, compiled) of the first run of ``name``: its compile time, or its cache
+    load, and whether numba compiled anything (its "numba:compile" event fires on a cache miss
+    only: fjm's markers can say "compiled" where numba's cache, keyed on each source's path and
+    modification time, misses, as in another checkout of the same sources)."""
+    from numba.core import event
+
+    with event.install_recorder("numba:compile") as compiles:
+        seconds = _first_run(name)
+    return name, seconds, bool(compiles.buffer)
+
+
+def _first_run(name: str) -> float:
+    """The seconds of a first run of ``name`` in this process."""
     from fjm_cli.sim import notice
 
     notice.ENABLED = False  # fjm warm says what it compiles
@@ -86,14 +98,19 @@ def compile_kind(name: str) -> tuple[str, float]:
         from fjm_cli.sim.simulation import simulate
 
         simulate({**KINDS[name], "simulation": SIM})
-    return name, time.perf_counter() - t0
+    return time.perf_counter() - t0
 
 
 def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
     """Compile (or load) every kind, ``jobs`` processes at a time; seconds per kind."""
+    return {name: s for name, (s, _) in _warm(jobs, names).items()}
+
+
+def _warm(jobs: int, names: list[str] | None) -> dict[str, tuple[float, bool]]:
+    """{name: (seconds, compiled)} of every kind, ``jobs`` processes at a time."""
     names = names or [*KINDS, *BATCHES]
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        return dict(pool.map(compile_kind, names))
+        return {name: (s, compiled) for name, s, compiled in pool.map(compile_kind, names)}
 
 
 def short_name(name: str) -> str:
@@ -136,13 +153,14 @@ def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
         verb = f"{what}: compiling {todo}, loading {len(cached)}, in"
     out(f"fjm: {verb} {_jit.cache_dir()} ({jobs} at a time)")
     t0 = time.perf_counter()
-    times = warm(jobs, names)
-    for name, s in times.items():
-        out(
-            f"  {short_name(name)}: {s:.1f} s{' (loaded from the cache)' if name in cached else ''}"
-        )
+    done = _warm(jobs, names)
+    for name, (s, compiled) in done.items():
+        how = "" if compiled else " (loaded from the cache)"
+        if compiled and name in cached:  # fjm's marker was there, numba's cache missed
+            how = " (compiled: numba's cache did not hold it for these source files)"
+        out(f"  {short_name(name)}: {s:.1f} s{how}")
     out(f"fjm: ready in {time.perf_counter() - t0:.0f} s; first runs now load the cache")
-    return times
+    return {name: s for name, (s, _) in done.items()}
 
 
 def main() -> None:
