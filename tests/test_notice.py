@@ -20,6 +20,16 @@ def test_a_compile_is_announced_once(tmp_path):
     again = subprocess.run([*args, "--out", str(tmp_path / "b")], env=env, capture_output=True,
                            text=True, timeout=600)  # fmt: skip
     assert again.returncode == 0 and "compiling" not in again.stderr, again.stderr
+    # numba's own cache gone, fjm's marker kept (as for another checkout of the same sources,
+    # whose numba cache files are keyed on their paths): the compile is still announced
+    index = list((tmp_path / "cache").rglob("*.nbi"))
+    assert index
+    for f in index:
+        f.unlink()
+    third = subprocess.run([*args, "--out", str(tmp_path / "c")], env=env, capture_output=True,
+                           text=True, timeout=600)  # fmt: skip
+    assert third.returncode == 0, third.stderr
+    assert third.stderr.count("fjm: compiling the single-link none loop") == 1, third.stderr
 
 
 def test_a_sweep_says_which_loop_its_workers_compile(tmp_path, monkeypatch, capsys):

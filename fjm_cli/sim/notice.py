@@ -46,12 +46,13 @@ def compiling(exp) -> Iterator[None]:
     """Around an experiment's first chunk of steps: announce a compile the cache does not
     hold yet, and mark it compiled when the chunk returns."""
     marker = _marker(exp)
-    if marker.exists():
-        yield
-        return
     name = loop_name(exp)
     about = ABOUT.get(name)
     text = f"compiling the {name} loop (once{f', about {about} s' if about else ''})"
+    if marker.exists():  # numba's cache may still miss (another checkout, a new mtime)
+        with _said_if_compiled(text):
+            yield
+        return
     if ENABLED and sys.stderr.isatty() and not os.environ.get("CI"):
         from rich.console import Console
 
@@ -64,6 +65,29 @@ def compiling(exp) -> Iterator[None]:
     with contextlib.suppress(OSError):
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.touch()
+
+
+@contextlib.contextmanager
+def _said_if_compiled(text: str) -> Iterator[None]:
+    """Say ``text`` on stderr when numba starts a compile inside the block, once. fjm's
+    markers are keyed on the core sources' content, numba's cache files on each source's path
+    and modification time: a checkout elsewhere finds the marker, and compiles."""
+    from numba.core import event
+
+    said = False
+
+    class Say(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            nonlocal said
+            if ENABLED and not said:
+                said = True
+                print(f"fjm: {text}", file=sys.stderr, flush=True)
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", Say()):
+        yield
 
 
 def batch_name(exp) -> str:
