@@ -44,14 +44,18 @@ KINDS: dict[str, dict] = _kinds()
 # names of their two families, which name every loop of the family
 BATCH_LAWS = ("neural", "model-neural", "pd", "exact", "none")
 CHAIN_BATCH_LAWS = ("neural", "model-neural", "pd", "none")
-BATCHES = {
-    **{f"batched loop (single link, {law})": f"batched-{law}" for law in BATCH_LAWS},
-    **{f"batched loop (chain, {law})": f"batched-chain-{law}" for law in CHAIN_BATCH_LAWS},
-}
 FAMILIES = {
-    "batched": [n for n, short in BATCHES.items() if not short.startswith("batched-chain-")],
-    "batched-chain": [n for n, short in BATCHES.items() if short.startswith("batched-chain-")],
+    "batched": [f"batched loop (single link, {law})" for law in BATCH_LAWS],
+    "batched-chain": [f"batched loop (chain, {law})" for law in CHAIN_BATCH_LAWS],
 }
+# each batched loop: its short name, and the scalar kind whose experiment it runs in a batch
+_BATCHED = {
+    **{f"batched loop (single link, {law})": (f"batched-{law}", f"single-link {law}")
+       for law in BATCH_LAWS},
+    **{f"batched loop (chain, {law})": (f"batched-chain-{law}", f"chain {law}")
+       for law in CHAIN_BATCH_LAWS},
+}  # fmt: skip
+BATCHES = {name: short for name, (short, _) in _BATCHED.items()}
 
 
 SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
@@ -89,8 +93,7 @@ def _first_run(name: str) -> float:
         from fjm_cli.io.config import validate
         from fjm_cli.sim.batch import batch_key, run_batch
 
-        family, law = BATCHES[name].removeprefix("batched-"), name.split(", ")[-1][:-1]
-        scalar = KINDS[f"{'chain' if family.startswith('chain-') else 'single-link'} {law}"]
+        scalar = KINDS[_BATCHED[name][1]]
         exps = [validate({**scalar, "name": f"p{i}", "simulation": SIM}) for i in range(2)]
         assert batch_key(exps[0]) is not None, f"{name}: its experiment does not batch"
         run_batch(exps)
