@@ -236,3 +236,53 @@ def test_the_batched_loop_alone_is_optimised_once(tmp_path):
     assert [n for n in made if _jit.one_pipeline(n)] == ["batch_run_link_neural"], made
     assert not [n for n in ran if _jit.one_pipeline(n)], ran
     assert same, "the batch's metrics differ from the scalar runs'"
+
+
+def test_inlined_overloads_are_typed_once_with_numbas_bits_and_the_sine_inlined(tmp_path):
+    """In fresh caches: with ``_inline_overloads_typed_once`` the controller dispatch's
+    implementations are never compiled on their own (numba compiles each first when it
+    inlines it), the run gives the bits of numba's own way, and LLVM inlined ``fsin`` and
+    ``fsincos`` into the loop (``jit_llvm_inline``): the loop calls no function of core.trig."""
+    code = (
+        "import gc, hashlib, json\n"
+        "import numba.core.event as ev\n"
+        "import numpy as np\n"
+        "made = []\n"
+        "class L(ev.Listener):\n"
+        "    def on_start(self, e):\n"
+        "        made.append(e.data['dispatcher'].py_func.__qualname__)\n"
+        "    def on_end(self, e):\n"
+        "        pass\n"
+        "ev.register('numba:compile', L())\n"
+        "from fjm_cli.sim.simulation import simulate\n"
+        "r = simulate({'simulation': {'duration': 0.05, 'steady_state_from': 0.0}})\n"
+        "h = hashlib.sha256(json.dumps(r.metrics, sort_keys=True, default=str).encode())\n"
+        "for k in sorted(r.signals):\n"
+        "    h.update(np.ascontiguousarray(r.signals[k]).tobytes())\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "loops = [d for d in gc.get_objects() if isinstance(d, CPUDispatcher)\n"
+        "         and d.py_func.__name__ == 'run_steps' and d.signatures]\n"
+        "ll = loops[0].inspect_llvm(loops[0].signatures[0])\n"
+        "calls = [ln for ln in ll.splitlines() if 'call' in ln and '4core4trig' in ln]\n"
+        "print(json.dumps([made, h.hexdigest(), len(calls)]))\n"
+    )
+
+    def run(own: bool) -> tuple[list[str], str, int]:
+        env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / ("own" if own else "fjm"))}
+        env.pop("FJM_NUMBA_INLINE_OVERLOADS", None)
+        if own:
+            env["FJM_NUMBA_INLINE_OVERLOADS"] = "1"
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True, timeout=600)  # fmt: skip
+        made, digest, calls = json.loads(out.stdout.strip().splitlines()[-1])
+        return made, digest, calls
+
+    made, digest, calls = run(own=False)
+    own_made, own_digest, _ = run(own=True)
+    impls = [n for n in made if n.startswith(("_control_impl", "_record_impl"))]
+    own_impls = [n for n in own_made if n.startswith(("_control_impl", "_record_impl"))]
+    assert own_impls, "numba's own way compiles the implementations: the check looks wrong"
+    assert not impls, impls
+    assert "run_steps" in made and "fsin" in made, made  # compiled here, not loaded
+    assert digest == own_digest, "typing the overloads once changed the run's bits"
+    assert calls == 0, "the loop calls core.trig: LLVM did not inline fsin or fsincos"

@@ -434,7 +434,7 @@ def _control_impl(c, z, xm, R, dz, tau_cmd):
     return impl
 
 
-@overload(chain_record)
+@overload(chain_record, inline="always")
 def _record_impl(c, z, dz, xm, R, links, tau, d_link, d_motor, rec, row, col):
     fn = _RECORD[_kind(c)]
 

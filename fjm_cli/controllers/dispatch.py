@@ -133,7 +133,7 @@ def _control_impl(c, t, z, xm, r, dz):
     return impl
 
 
-@overload(record)
+@overload(record, inline="always")
 def _record_impl(c, t, z, dz, xm, r, p, tau, d_link, d_motor, rec, row, col):
     cls = _kind(c)
     fn = _RECORD[cls]

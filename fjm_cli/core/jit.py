@@ -107,6 +107,74 @@ def _cheap_scope_copies() -> None:
     worker.inline_ir = inline_ir
 
 
+_TYPED_ONCE_DONE = False
+
+
+def _inline_overloads_typed_once() -> None:
+    """Type fjm's always-inlined overloads without compiling them first (numba 0.59-0.68's
+    ``_OverloadFunctionTemplate``; ``tests/test_jit.py`` checks it).
+
+    To inline an overload (``inline="always"``: the controller dispatch, ``controllers.dispatch``
+    and ``controllers.chain``), numba first compiles its implementation in full, LLVM and
+    machine code included, only to learn the folded argument types (``get_call_template``, kept
+    for ``numba.literally``), then types the same IR again and inlines that typed IR. The
+    compiled copy is never called. For fjm's own overloads the folding is done alone here; the
+    typed IR that is inlined is numba's, so the loops, their machine code and their bits are
+    the same. A plugin's control inlines through these overloads too; ``literally`` in one
+    would fail to compile, with numba's own message. ``FJM_NUMBA_INLINE_OVERLOADS=1`` keeps
+    numba's way (the cache does not tell the two apart: they give the same bits)."""
+    global _TYPED_ONCE_DONE
+    if _TYPED_ONCE_DONE:  # once per process
+        return
+    _TYPED_ONCE_DONE = True
+    if os.environ.get("FJM_NUMBA_INLINE_OVERLOADS") == "1":
+        return
+    if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
+        return
+    from numba.core import types
+    from numba.core.typing import templates
+
+    class Unchecked(templates.AbstractTemplate):
+        """Stands in for the compiled implementation's call template: numba's
+        ``_build_impl`` calls it and drops the result, and ``generic`` uses only the folded
+        argument types (for an inlined overload)."""
+
+        def generic(self, args, kws):
+            return templates.signature(types.none, *args)
+
+    template = templates._OverloadFunctionTemplate
+    if getattr(template._get_jit_decorator, "_fjm_typed_once", False):
+        return
+    original = template._get_jit_decorator
+
+    def get_jit_decorator(self):
+        jitter = original(self)
+        ours = getattr(self._overload_func, "__module__", "").startswith("fjm_cli.")
+        if not (ours and self._inline.is_always_inline):
+            return jitter
+
+        def typed_once(**options):
+            decorate = jitter(**options)
+
+            def make(pyfunc):
+                disp = decorate(pyfunc)
+
+                def fold_only(args, kws, compiler=disp._compiler):
+                    pysig, folded = compiler.fold_argument_types(args, kws)
+                    return Unchecked, pysig, folded, {}
+
+                disp.get_call_template = fold_only
+                return disp
+
+            return make
+
+        return typed_once
+
+    get_jit_decorator._fjm_typed_once = True
+    get_jit_decorator._fjm_original = original
+    template._get_jit_decorator = get_jit_decorator
+
+
 _ONE_PIPELINE_DONE = False
 # the compiled functions optimised once (their numba library's name): the batched loops,
 # named BATCH_LOOP_NAME and BATCH_LOOP_NAME_<family>_<law> (fjm_cli.loops.batched.batch_loops)
@@ -163,12 +231,14 @@ def _one_optimisation_pipeline() -> None:
 
 
 class _OnFirstCompile(numba.core.event.Listener):
-    """Installs ``_cheap_scope_copies`` and ``_one_optimisation_pipeline`` when numba first
-    compiles (its "numba:compile" event fires on a cache miss only): importing numba's inliner
-    costs some 50 ms, which a run that loads everything from the cache need not pay."""
+    """Installs ``_cheap_scope_copies``, ``_inline_overloads_typed_once`` and
+    ``_one_optimisation_pipeline`` when numba first compiles (its "numba:compile" event fires
+    on a cache miss only): importing numba's inliner costs some 50 ms, which a run that loads
+    everything from the cache need not pay."""
 
     def on_start(self, event: numba.core.event.Event) -> None:
         _cheap_scope_copies()
+        _inline_overloads_typed_once()
         _one_optimisation_pipeline()
 
     def on_end(self, event: numba.core.event.Event) -> None:
@@ -181,6 +251,11 @@ numba.core.event.register("numba:compile", _OnFirstCompile())
 # into its callers (the loop ran about 30 % faster than with a call, measured with jit_loop
 # below too), at the price of a longer first compilation.
 jit_inline = njit(cache=True, error_model="numpy", inline="always")
+
+# For small functions called from many places (the sine, core.trig): compiled once per signature
+# and cached like ``jit``, and inlined by LLVM (``alwaysinline``) where ``jit_inline`` copies
+# the function's IR into every caller, where numba types it again.
+jit_llvm_inline = njit(cache=True, error_model="numpy", forceinline=True)
 
 # The RK4 loop (loops.rk4._run_steps) and everything it calls: compiled without numba's
 # reference-counted memory management (NRT). Arrays then come in without a meminfo and no call

@@ -23,14 +23,17 @@ to libm beyond LIMIT (and for inf and nan); the batched loops run ``sincos_core`
 points, then redo the few points beyond LIMIT with libm (``sin_fixup``, ``cos_fixup``), which
 gives each point the bits of the scalar functions.
 
-Every function here is inlined at numba-IR level. As plain ``jit`` functions (which LLVM
-inlines or calls) they compiled some 4-6 s faster per kind, but the chain's model-neural loop
-ran 25-35 % slower, in alternations on 2026-12-20.
+``fsincos``, ``fsin`` and ``fcos`` are compiled once per signature (and cached) and inlined by
+LLVM (``core.jit.jit_llvm_inline``): inlined at numba-IR level, as before 2026-12-24, numba
+typed their some 300 statements again at each of the 5-8 call sites of a chain kind. The chain
+plant's ``mass_and_bias`` keeps IR-level copies, ``fsincos_ir`` and ``fsin_ir``: with LLVM's
+inlining there, the chain's PD loop ran 1.37x slower (alternations, docs/speed.md). The other
+functions are inlined at numba-IR level.
 """
 
 import numpy as np
 
-from fjm_cli.core.jit import jit_inline
+from fjm_cli.core.jit import jit_inline, jit_llvm_inline
 
 LIMIT = 8192.0  # |x| up to here takes the reduction below; n <= 5216 < 2^20
 TWO_OVER_PI = 0.6366197723675814
@@ -100,7 +103,7 @@ def _scalar(x: float) -> tuple[float, float]:
     return sincos_core(x)
 
 
-@jit_inline
+@jit_llvm_inline
 def fsincos(x: float) -> tuple[float, float]:
     """(sin x, cos x): ``sincos_core`` for |x| <= LIMIT, libm beyond (and for inf, nan)."""
     if abs(x) <= LIMIT:
@@ -108,7 +111,7 @@ def fsincos(x: float) -> tuple[float, float]:
     return np.sin(x), np.cos(x)
 
 
-@jit_inline
+@jit_llvm_inline
 def fsin(x: float) -> float:
     """sin x with the bits of ``fsincos``."""
     if abs(x) <= LIMIT:
@@ -117,6 +120,22 @@ def fsin(x: float) -> float:
 
 
 @jit_inline
+def fsincos_ir(x: float) -> tuple[float, float]:
+    """``fsincos`` inlined at numba-IR level (for the chain plant, the module docstring)."""
+    if abs(x) <= LIMIT:
+        return _scalar(x)
+    return np.sin(x), np.cos(x)
+
+
+@jit_inline
+def fsin_ir(x: float) -> float:
+    """``fsin`` inlined at numba-IR level (for the chain plant, the module docstring)."""
+    if abs(x) <= LIMIT:
+        return _scalar(x)[0]
+    return np.sin(x)
+
+
+@jit_llvm_inline
 def fcos(x: float) -> float:
     """cos x with the bits of ``fsincos``."""
     if abs(x) <= LIMIT:

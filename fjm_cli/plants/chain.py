@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fjm_cli.core.jit import jit, jit_inline
-from fjm_cli.core.trig import fsin, fsincos
+from fjm_cli.core.trig import fsin_ir, fsincos_ir
 
 # link parameters, in the row order of ChainParams.links
 MASS, LENGTH, COM, INERTIA, STIFFNESS, MOTOR_INERTIA = range(6)
@@ -121,11 +121,11 @@ def mass_and_bias(links, mu, beta, gravity: float, phi, dphi, M, h) -> None:
     n = phi.shape[0]
     for j in range(n):
         M[j, j] = mu[j, j] + links[INERTIA, j]
-        h[j] = gravity * beta[j] * fsin(phi[j])
+        h[j] = gravity * beta[j] * fsin_ir(phi[j])
     for j in range(n):
         for k in range(j + 1, n):
             d = phi[j] - phi[k]
-            s, c = fsincos(d)
+            s, c = fsincos_ir(d)
             M[j, k] = M[k, j] = mu[j, k] * c
             h[j] += mu[j, k] * s * dphi[k] * dphi[k]
             h[k] -= mu[j, k] * s * dphi[j] * dphi[j]
