@@ -103,25 +103,10 @@ def _scalar(x: float) -> tuple[float, float]:
     return sincos_core(x)
 
 
-@jit_llvm_inline
-def fsincos(x: float) -> tuple[float, float]:
-    """(sin x, cos x): ``sincos_core`` for |x| <= LIMIT, libm beyond (and for inf, nan)."""
-    if abs(x) <= LIMIT:
-        return _scalar(x)
-    return np.sin(x), np.cos(x)
-
-
-@jit_llvm_inline
-def fsin(x: float) -> float:
-    """sin x with the bits of ``fsincos``."""
-    if abs(x) <= LIMIT:
-        return _scalar(x)[0]
-    return np.sin(x)
-
-
 @jit_inline
 def fsincos_ir(x: float) -> tuple[float, float]:
-    """``fsincos`` inlined at numba-IR level (for the chain plant, the module docstring)."""
+    """(sin x, cos x): ``sincos_core`` for |x| <= LIMIT, libm beyond (and for inf, nan);
+    inlined at numba-IR level (the chain plant's, the module docstring)."""
     if abs(x) <= LIMIT:
         return _scalar(x)
     return np.sin(x), np.cos(x)
@@ -129,10 +114,22 @@ def fsincos_ir(x: float) -> tuple[float, float]:
 
 @jit_inline
 def fsin_ir(x: float) -> float:
-    """``fsin`` inlined at numba-IR level (for the chain plant, the module docstring)."""
+    """sin x with the bits of ``fsincos``, inlined at numba-IR level (as ``fsincos_ir``)."""
     if abs(x) <= LIMIT:
         return _scalar(x)[0]
     return np.sin(x)
+
+
+@jit_llvm_inline
+def fsincos(x: float) -> tuple[float, float]:
+    """``fsincos_ir``, inlined by LLVM."""
+    return fsincos_ir(x)
+
+
+@jit_llvm_inline
+def fsin(x: float) -> float:
+    """``fsin_ir``, inlined by LLVM."""
+    return fsin_ir(x)
 
 
 @jit_llvm_inline
