@@ -45,7 +45,7 @@ from fjm_cli.controllers.backstepping import Gains
 from fjm_cli.controllers.common import dot_at, norm_at
 from fjm_cli.core.approximators import N_INPUTS, basis
 from fjm_cli.core.jit import jit, jit_inline, jit_loop
-from fjm_cli.core.trig import fsin, fsincos
+from fjm_cli.core.trig import fsin_ir, fsincos_ir
 from fjm_cli.plants import chain as ch
 
 
@@ -307,7 +307,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
             pp += c.phi[i, j] * c.phi[i, j]
         G = 0.0
         for j in range(i, n):
-            G += c.gb[j] * fsin(w.phi[j])
+            G += c.gb[j] * fsin_ir(w.phi[j])
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         A = b0 * (xm[4 * i + 2] - xm[4 * i]) - G / c.D0[i]
         L.n1[i] = dot_at(z, o, c.phi[i])
@@ -327,7 +327,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
         for j in range(n):
             ddphi += L.a_hat[j]
             if j >= i:
-                s, cs = fsincos(w.phi[j])
+                s, cs = fsincos_ir(w.phi[j])
                 g0 += c.gb[j] * s
                 g1 += c.gb[j] * cs * w.dphi[j]
                 g2 += c.gb[j] * (cs * ddphi - s * w.dphi[j] * w.dphi[j])
@@ -379,7 +379,7 @@ def model_neural_chain_record(
         for j in range(n):  # G_i at the true state
             phi_abs += z[4 * j]
             if j >= i:
-                G += c.gb[j] * fsin(phi_abs)
+                G += c.gb[j] * fsin_ir(phi_abs)
         A_true = b0 * (z[4 * i + 2] - z[4 * i]) - G / c.D0[i]
         f1_true = dz[4 * i + 1] - A_true
         k0 = c.nominal.links[ch.STIFFNESS, i]
