@@ -301,3 +301,12 @@ except ImportError:
 jit_batch = (
     njit(cache=True, error_model="numpy", _nrt=False, noalias=True) if HAS_NOALIAS else jit_loop
 )
+
+
+def jit_batch_part(fn):
+    """A part of the batched loops compiled on its own, once for every loop that calls it (a
+    family's plant, which each law's loop would otherwise inline and compile again): like the
+    loops, with LLVM told that its arrays do not overlap, and optimised once (its numba name
+    starts with BATCH_LOOP_NAME). The call costs one per stage and batch, not per point."""
+    fn.__qualname__ = f"{BATCH_LOOP_NAME}_part_{fn.__name__}"
+    return jit_batch(fn)

@@ -33,7 +33,7 @@ from fjm_cli.controllers.backstepping import Gains
 from fjm_cli.controllers.chain import jet_mul, jet_sincos
 from fjm_cli.controllers.model_neural import model_neural_steps
 from fjm_cli.core import metrics as mt
-from fjm_cli.core.jit import jit_inline
+from fjm_cli.core.jit import jit_batch_part, jit_inline
 from fjm_cli.core.trig import LIMIT, cos_fixup, sin_fixup, sincos_core
 from fjm_cli.loops.batched import (
     E1,
@@ -318,6 +318,18 @@ def chain_dynamics(
             dZ[4 * i + 1, b] = h[i, b]
 
 
+@jit_batch_part
+def chain_dynamics_part(
+    Z: np.ndarray, L: np.ndarray, mu: np.ndarray, beta: np.ndarray, gravity: np.ndarray,
+    tau: np.ndarray, d_link: np.ndarray, d_motor: np.ndarray, W: ChainBatchWork, dZ,
+) -> None:  # fmt: skip
+    """``chain_dynamics`` compiled once, for the model-neural law's loop, which needs it twice
+    per stage (the plant and the nominal model): inlined, the second copy added 5 s to that
+    loop's compile. The other laws inline it: as a call, the PD's batch ran 1.4x slower
+    (docs/speed.md)."""
+    chain_dynamics(Z, L, mu, beta, gravity, tau, d_link, d_motor, W, dZ)
+
+
 @jit_inline
 def chain_batch_rhs(
     t: float, t_step: float, hrow: int, Z: np.ndarray, Rs: np.ndarray, P: ChainBatchParams,
@@ -371,7 +383,10 @@ def chain_batch_rhs(
             W.tau[i, b] = min(P.max_torque[i, b], max(-P.max_torque[i, b], T[TAU, b]))
     if P.term_kind.shape[0] > 0:
         chain_batch_links(t, t_step, P, W)
-    chain_dynamics(Z, W.links, W.mu, W.beta, P.gravity, W.tau, W.d_link, W.d_motor, W, dZ)
+    if LAW == MODEL_NEURAL:
+        chain_dynamics_part(Z, W.links, W.mu, W.beta, P.gravity, W.tau, W.d_link, W.d_motor, W, dZ)
+    else:
+        chain_dynamics(Z, W.links, W.mu, W.beta, P.gravity, W.tau, W.d_link, W.d_motor, W, dZ)
 
 
 # rows of ChainBatchWork.jl: the model-neural law's values per joint
@@ -394,7 +409,7 @@ def chain_batch_model_neural(
     size = 2 * nb + 4
     jl, ph, dph, sn, cn = W.jl, W.ph, W.dph, W.sn, W.cn
     # the nominal model's rates at xm with no torque (chain_rhs with c.zero)
-    chain_dynamics(X, P.links, P.mu, P.beta, P.gravity, W.zero, W.zero, W.zero, W, W.a0)
+    chain_dynamics_part(X, P.links, P.mu, P.beta, P.gravity, W.zero, W.zero, W.zero, W, W.a0)
     for i in range(n):  # the first pass over the joints
         o = 4 * n + i * size
         phi = W.phin[i]
