@@ -1,4 +1,4 @@
-"""Say it when a loop compiles: "compiling the single-link neural loop (once, about 20 s)" on
+"""Say it when a loop compiles: "compiling the single-link neural loop (once, about 10 s)" on
 stderr before a first run compiles (with a spinner on a terminal), and nothing once the
 compiled loop is in the cache. A marker file per loop in the cache folder (which is keyed on
 the core sources, ``fjm_cli.core.jit``) records that it was compiled there."""
@@ -11,19 +11,17 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-# typical compile times on the development machine [s] (``fjm warm`` prints them): measured in
-# fresh caches, one process per kind, on 2026-12-20 (the code of a54440f), and rounded up; the
-# chain's kinds scaled on 2026-12-23 by what the RK4 loop's one stage call saved them
-# (docs/speed.md: 0.46-0.64x, measured against the code before on a quicker machine); the
-# batched loops, one per law since 2026-12-24, at about twice their compile times in fresh
-# caches on that day's quicker machine (3.7-8.1 s single-link, 6.5-13.7 s chain)
+# typical compile times [s] (``fjm warm`` prints them): about twice the first compiles measured
+# in fresh caches, one process per kind, on 2026-12-24 on the development VM (docs/speed.md,
+# "Less to compile per kind": single-link kinds 2.6-6.5 s, chain kinds 5.7-11.8 s, batched loops
+# 3.7-8.6 s single-link and 6.5-9.6 s chain), rounded up to 5 s; the plugin's is a guess
 ABOUT = {
-    "single-link neural": 20, "single-link model-neural": 20, "single-link exact": 5,
+    "single-link neural": 10, "single-link model-neural": 15, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
-    "chain neural": 20, "chain model-neural": 35, "chain pd": 15, "chain none": 15,
-    "batched-neural": 10, "batched-model-neural": 15, "batched-pd": 10, "batched-exact": 10,
-    "batched-none": 10, "batched-chain-neural": 15, "batched-chain-model-neural": 20,
-    "batched-chain-pd": 15, "batched-chain-none": 10,
+    "chain neural": 20, "chain model-neural": 25, "chain pd": 15, "chain none": 15,
+    "batched-neural": 10, "batched-model-neural": 20, "batched-pd": 10, "batched-exact": 10,
+    "batched-none": 10, "batched-chain-neural": 20, "batched-chain-model-neural": 20,
+    "batched-chain-pd": 15, "batched-chain-none": 15,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
