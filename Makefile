@@ -42,8 +42,7 @@ $(FLOORS)/.installed: pyproject.toml .ci/floors.txt
 	@touch $@
 
 test-floors: $(FLOORS)/.installed  ## the tests at the declared dependency floors (.ci/floors.txt)
-	$(FLOORS)/bin/python -m pytest -q -x -p no:cacheprovider --ignore=tests/test_readme.py \
-		--ignore=tests/test_jit.py
+	$(FLOORS)/bin/python -m pytest -q -x -p no:cacheprovider --ignore=tests/test_readme.py
 
 lint: $(STAMP)  ## ruff check
 	$(BIN)/ruff check fjm_cli tests bench

@@ -699,7 +699,7 @@ def report(folders: list[Path], sweep: Path | None = None) -> str:
         lines.append(
             line(name, f"tuned ({manifest['tune']['sampler']})", best["controller"]["gains"], m1)
         )
-        if sweep is not None and (sweep / "sweep.yaml").exists():
+        if sweep is not None and (sweep / SPEC).exists():
             sm, rows = read_results(sweep)
             kind = base["controller"].get("kind", "neural")
             net = base["controller"].get("approximator", {}).get("kind")
