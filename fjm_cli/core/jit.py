@@ -114,15 +114,16 @@ def _inline_overloads_typed_once() -> None:
     """Type fjm's always-inlined overloads without compiling them first (numba 0.59-0.68's
     ``_OverloadFunctionTemplate``; ``tests/test_jit.py`` checks it).
 
-    To inline an overload (``inline="always"``: the controller dispatch, ``controllers.dispatch``
-    and ``controllers.chain``), numba first compiles its implementation in full, LLVM and
-    machine code included, only to learn the folded argument types (``get_call_template``, kept
-    for ``numba.literally``), then types the same IR again and inlines that typed IR. The
-    compiled copy is never called. For fjm's own overloads the folding is done alone here; the
-    typed IR that is inlined is numba's, so the loops, their machine code and their bits are
-    the same. A plugin's control inlines through these overloads too; ``literally`` in one
-    would fail to compile, with numba's own message. ``FJM_NUMBA_INLINE_OVERLOADS=1`` keeps
-    numba's way (the cache does not tell the two apart: they give the same bits)."""
+    To inline an overload (``inline="always"``: the control and record dispatch of
+    ``controllers.dispatch`` and ``controllers.chain``), numba first compiles its
+    implementation in full, LLVM and machine code included, only to learn the folded argument
+    types (``get_call_template``, kept for ``numba.literally``), then types the same IR again
+    and inlines that typed IR. The compiled copy is never called. For fjm's own overloads the
+    folding is done alone here; the typed IR that is inlined is numba's, so the loops, their
+    machine code and their bits are the same. A plugin's control inlines through these
+    overloads too; ``literally`` in one would fail to compile, with numba's own message.
+    ``FJM_NUMBA_INLINE_OVERLOADS=1`` keeps numba's way (the cache does not tell the two apart:
+    they give the same bits)."""
     global _TYPED_ONCE_DONE
     if _TYPED_ONCE_DONE:  # once per process
         return

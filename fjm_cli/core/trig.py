@@ -25,9 +25,9 @@ gives each point the bits of the scalar functions.
 
 ``fsincos``, ``fsin`` and ``fcos`` are compiled once per signature (and cached) and inlined by
 LLVM (``core.jit.jit_llvm_inline``): inlined at numba-IR level, as before 2026-12-24, numba
-typed their some 300 statements again at each of the 5-8 call sites of a chain kind. The chain
-plant's ``mass_and_bias`` keeps IR-level copies, ``fsincos_ir`` and ``fsin_ir``: with LLVM's
-inlining there, the chain's PD loop ran 1.37x slower (alternations, docs/speed.md). The other
+typed their some 300 statements again at each of the 5-8 call sites of a chain kind. The chain's
+plant and laws keep IR-level copies, ``fsincos_ir`` and ``fsin_ir``: with LLVM's inlining in
+the plant, the chain's PD loop ran 1.37x slower (alternations, docs/speed.md). The other
 functions are inlined at numba-IR level.
 """
 

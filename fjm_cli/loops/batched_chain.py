@@ -324,7 +324,7 @@ def chain_dynamics_part(
     tau: np.ndarray, d_link: np.ndarray, d_motor: np.ndarray, W: ChainBatchWork, dZ,
 ) -> None:  # fmt: skip
     """``chain_dynamics`` compiled once, for the model-neural law's loop, which needs it twice
-    per stage (the plant and the nominal model): inlined, the second copy added 5 s to that
+    per stage (the plant and the nominal model): inlined, the second copy added 4.6 s to that
     loop's compile. The other laws inline it: as a call, the PD's batch ran 1.4x slower
     (docs/speed.md)."""
     chain_dynamics(Z, L, mu, beta, gravity, tau, d_link, d_motor, W, dZ)

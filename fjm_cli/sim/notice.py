@@ -13,15 +13,15 @@ from pathlib import Path
 
 # typical compile times [s] (``fjm warm`` prints them): about twice the first compiles measured
 # in fresh caches, one process per kind, on 2026-12-24 on the development VM (docs/speed.md,
-# "Less to compile per kind": single-link kinds 2.6-6.5 s, chain kinds 5.7-11.8 s, batched loops
-# 3.7-8.6 s single-link and 6.5-9.6 s chain), rounded up to 5 s; the plugin's is a guess
+# "Less to compile per kind": single-link kinds 2.6-6.5 s, chain kinds 5.7-11.8 s; make bench:
+# batched loops 3.9-9.0 s single-link and 6.8-10.0 s chain), to 5 s; the plugin's is a guess
 ABOUT = {
     "single-link neural": 10, "single-link model-neural": 15, "single-link exact": 5,
     "single-link pd": 5, "single-link none": 5, "single-link plugin": 15,
     "chain neural": 20, "chain model-neural": 25, "chain pd": 15, "chain none": 15,
     "batched-neural": 10, "batched-model-neural": 20, "batched-pd": 10, "batched-exact": 10,
     "batched-none": 10, "batched-chain-neural": 20, "batched-chain-model-neural": 20,
-    "batched-chain-pd": 15, "batched-chain-none": 15,
+    "batched-chain-pd": 20, "batched-chain-none": 15,
 }  # fmt: skip
 ENABLED = True  # pool workers turn it off: the parent says it once
 
