@@ -5,6 +5,7 @@ as divergence. No fast-math: results keep strict IEEE semantics (no FMA contract
 would make the low digits depend on the processor).
 """
 
+import functools
 import hashlib
 import os
 import warnings
@@ -51,9 +52,7 @@ warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 jit = njit(cache=True, error_model="numpy")
 
 
-_SCOPE_COPIES_DONE = False
-
-
+@functools.cache  # once per process
 def _cheap_scope_copies() -> None:
     """Take the quadratic copy out of numba's IR inlining (``InlineWorker.inline_ir``, as in
     numba 0.59-0.68; ``tests/test_jit.py`` checks it on 0.68.1 and, in CI's floors, 0.59.1).
@@ -66,10 +65,6 @@ def _cheap_scope_copies() -> None:
     given the caller's scope. So while ``inline_ir`` runs, a scope is copied as a new map of the
     same ``Var`` objects: the inlined IR (names, statements, order) is the same, and so are the
     machine code and the bits. The batched loop then compiled in 27 s instead of 86 s."""
-    global _SCOPE_COPIES_DONE
-    if _SCOPE_COPIES_DONE:  # once per process
-        return
-    _SCOPE_COPIES_DONE = True
     from collections import defaultdict
 
     from numba.core import inline_closurecall, ir
@@ -107,9 +102,7 @@ def _cheap_scope_copies() -> None:
     worker.inline_ir = inline_ir
 
 
-_TYPED_ONCE_DONE = False
-
-
+@functools.cache  # once per process
 def _inline_overloads_typed_once() -> None:
     """Type fjm's always-inlined overloads without compiling them first (numba 0.59-0.68's
     ``_OverloadFunctionTemplate``; ``tests/test_jit.py`` checks it).
@@ -124,10 +117,6 @@ def _inline_overloads_typed_once() -> None:
     overloads too; ``literally`` in one would fail to compile, with numba's own message.
     ``FJM_NUMBA_INLINE_OVERLOADS=1`` keeps numba's way (the cache does not tell the two apart:
     they give the same bits)."""
-    global _TYPED_ONCE_DONE
-    if _TYPED_ONCE_DONE:  # once per process
-        return
-    _TYPED_ONCE_DONE = True
     if os.environ.get("FJM_NUMBA_INLINE_OVERLOADS") == "1":
         return
     if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
@@ -176,7 +165,6 @@ def _inline_overloads_typed_once() -> None:
     template._get_jit_decorator = get_jit_decorator
 
 
-_ONE_PIPELINE_DONE = False
 # the compiled functions optimised once (their numba library's name): the batched loops,
 # named BATCH_LOOP_NAME and BATCH_LOOP_NAME_<family>_<law> (fjm_cli.loops.batched.batch_loops)
 BATCH_LOOP_NAME = "batch_run"
@@ -187,6 +175,7 @@ def one_pipeline(name: str) -> bool:
     return name == BATCH_LOOP_NAME or name.startswith(BATCH_LOOP_NAME + "_")
 
 
+@functools.cache  # once per process
 def _one_optimisation_pipeline() -> None:
     """Optimise the batched loops once, not twice (numba 0.59-0.68's ``CPUCodeLibrary``;
     ``tests/test_jit.py`` checks it).
@@ -205,10 +194,6 @@ def _one_optimisation_pipeline() -> None:
     loops keep numba's two runs: without the first, the chain's PD ran 1.5x slower.
     ``FJM_LLVM_FUNCTION_PASSES=1`` keeps numba's own for every function (the cache does not
     tell the two builds apart: they give the same bits)."""
-    global _ONE_PIPELINE_DONE
-    if _ONE_PIPELINE_DONE:  # once per process
-        return
-    _ONE_PIPELINE_DONE = True
     if os.environ.get("FJM_LLVM_FUNCTION_PASSES") == "1":
         return
     if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
