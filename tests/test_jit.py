@@ -286,3 +286,63 @@ def test_inlined_overloads_are_typed_once_with_numbas_bits_and_the_sine_inlined(
     assert "run_steps" in made and "fsin" in made, made  # compiled here, not loaded
     assert digest == own_digest, "typing the overloads once changed the run's bits"
     assert calls == 0, "the loop calls core.trig: LLVM did not inline fsin or fsincos"
+
+
+_WRAPPER_MODULE = """
+from fjm_cli.core.jit import jit
+
+@jit
+def inner(x):
+    return 3.0 * x + 1.0
+
+@jit
+def outer(x):
+    return inner(x) * 2.0
+"""
+
+
+def _wrapper_run(tmp_path: Path, calls: str) -> list:
+    code = (
+        "import json, sys\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "import numba.core.event as ev\n"
+        "made = []\n"
+        "class L(ev.Listener):\n"
+        "    def on_start(self, e):\n"
+        "        made.append(e.data['dispatcher'].py_func.__name__)\n"
+        "    def on_end(self, e):\n"
+        "        pass\n"
+        "ev.register('numba:compile', L())\n"
+        "from fjm_cli.core import jit as J\n"
+        "import wrapmod as m\n"
+        "def wrapped(f):\n"
+        "    return J._has_wrapper(f.overloads[f.signatures[0]])\n"
+        "out = []\n"
+        f"for name in {calls!r}.split():\n"
+        "    f = getattr(m, name)\n"
+        "    out.append([name, f(2.0), wrapped(m.inner), list(made)])\n"
+        "print(json.dumps(out))\n"
+    )
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300, check=False)  # fmt: skip
+    assert out.returncode == 0, (out.returncode, out.stderr[-2000:])  # -11: a null entry point
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
+    """``jit.Dispatcher``: ``inner``, compiled for its compiled caller, has no CPython wrapper;
+    a Python call then compiles it again with one and gives the right value, both in the
+    process that compiled it and in one that loads the wrapperless version from the cache
+    (where numba's own dispatcher would call a null pointer and crash)."""
+    (tmp_path / "wrapmod.py").write_text(_WRAPPER_MODULE)
+    first = _wrapper_run(tmp_path, "outer inner")
+    assert first[0] == ["outer", 14.0, False, ["outer", "inner"]], first
+    assert first[1] == ["inner", 7.0, True, ["outer", "inner", "inner"]], first
+    # a fresh cache: only the caller runs, so the cache holds the wrapperless inner
+    shutil.rmtree(tmp_path / "cache")
+    assert _wrapper_run(tmp_path, "outer")[0][2] is False
+    again = _wrapper_run(tmp_path, "inner outer")
+    assert again[0] == ["inner", 7.0, True, ["inner"]], again  # loaded wrapperless, compiled
+    assert again[1] == ["outer", 14.0, True, ["inner"]], again  # outer from the cache
+    assert _wrapper_run(tmp_path, "inner")[0] == ["inner", 7.0, True, []]  # cached with it

@@ -45,7 +45,7 @@ from fjm_cli.controllers.backstepping import Gains
 from fjm_cli.controllers.common import dot_at, norm_at
 from fjm_cli.core.approximators import N_INPUTS, basis
 from fjm_cli.core.jit import jit, jit_inline, jit_loop
-from fjm_cli.core.trig import fsin_ir, fsincos_ir
+from fjm_cli.core.trig import fsin, fsincos_ir
 from fjm_cli.plants import chain as ch
 
 
@@ -95,6 +95,8 @@ class JointLaw(NamedTuple):
     df2: np.ndarray  # the motor residual filter's derivative
     A: np.ndarray  # the known part of the link acceleration
     in1: np.ndarray  # the link residual filter's input n1 + (a0 - A)
+    sin_phi: np.ndarray  # sin and cos of the measured absolute angles
+    cos_phi: np.ndarray
 
     @classmethod
     def zeros(cls, n: int) -> JointLaw:
@@ -296,6 +298,8 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
     # the nominal model's link accelerations at the measured state (no torque needed for them)
     ch.chain_rhs(xm, c.zero, c.zero, c.zero, c.nominal, w, c.a0, False)
     ch.absolute(xm, w.phi, w.dphi)
+    for j in range(n):  # one sine and cosine per angle, for every joint's G_i and its rates
+        L.sin_phi[j], L.cos_phi[j] = fsincos_ir(w.phi[j])
     size = 2 * nb + 4
     for i in range(n):
         o = 4 * n + i * size
@@ -307,7 +311,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
             pp += c.phi[i, j] * c.phi[i, j]
         G = 0.0
         for j in range(i, n):
-            G += c.gb[j] * fsin_ir(w.phi[j])
+            G += c.gb[j] * L.sin_phi[j]
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         A = b0 * (xm[4 * i + 2] - xm[4 * i]) - G / c.D0[i]
         L.n1[i] = dot_at(z, o, c.phi[i])
@@ -327,7 +331,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
         for j in range(n):
             ddphi += L.a_hat[j]
             if j >= i:
-                s, cs = fsincos_ir(w.phi[j])
+                s, cs = L.sin_phi[j], L.cos_phi[j]
                 g0 += c.gb[j] * s
                 g1 += c.gb[j] * cs * w.dphi[j]
                 g2 += c.gb[j] * (cs * ddphi - s * w.dphi[j] * w.dphi[j])
@@ -379,7 +383,7 @@ def model_neural_chain_record(
         for j in range(n):  # G_i at the true state
             phi_abs += z[4 * j]
             if j >= i:
-                G += c.gb[j] * fsin_ir(phi_abs)
+                G += c.gb[j] * fsin(phi_abs)  # compiled once: the record is not hot
         A_true = b0 * (z[4 * i + 2] - z[4 * i]) - G / c.D0[i]
         f1_true = dz[4 * i + 1] - A_true
         k0 = c.nominal.links[ch.STIFFNESS, i]

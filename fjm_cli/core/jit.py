@@ -8,13 +8,16 @@ would make the low digits depend on the processor).
 import functools
 import hashlib
 import os
+import threading
 import warnings
 from pathlib import Path
 
 import numba
 import numba.core.event
-from numba import njit
+from numba.core import sigutils
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.errors import NumbaIRAssumptionWarning
+from numba.core.registry import CPUDispatcher
 
 # numba's cache checks only the file that defines a function, so a loop cached from an old
 # version of a module it calls would run stale code. Key the cache on every core source: the
@@ -49,7 +52,84 @@ numba.config.CACHE_DIR = str(cache_dir())
 # inlining the controller into the loop trips a pedantic SSA check; the code is correct
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
-jit = njit(cache=True, error_model="numpy")
+_compiling = threading.local()  # .depth: how many of fjm's compiles this thread is inside
+
+
+class Dispatcher(CPUDispatcher):
+    """numba's dispatcher, building a function's CPython wrapper only when Python calls it.
+
+    numba wraps every compiled function twice by default, for calls from Python (unboxing each
+    argument, every array of a NamedTuple too) and from C; each wrapper is lowered, optimised
+    and emitted, although fjm calls most of its functions from compiled code only, and none
+    from C (``no_cfunc_wrapper``). So a compile that another compile asks for (a callee, typed
+    inside its caller) gets neither, and a compile that Python asks for (the loops, or any
+    function called from Python, whose signature may have been compiled or cached for compiled
+    callers) compiles it again with the CPython wrapper and caches that. A wrapperless
+    overload never enters numba's dispatch table, whose entries Python calls directly (their
+    pointer would be null): a Python call with its types reaches ``compile``. The machine code
+    of the function is the same either way; the wrappers only call it. Measured in fresh
+    caches: 0.3-0.5 s of each kind's first compile for the C wrappers, about 0.6 s more for the
+    CPython wrappers (docs/speed.md, "Wrappers only where called")."""
+
+    def compile(self, sig):
+        depth = getattr(_compiling, "depth", 0)
+        _compiling.depth = depth + 1
+        try:
+            with global_compiler_lock:  # the target options are read under it
+                self.targetoptions["no_cpython_wrapper"] = depth > 0
+                try:
+                    entry = super().compile(sig)
+                finally:
+                    del self.targetoptions["no_cpython_wrapper"]
+                return self._with_wrapper(sig) if depth == 0 else entry
+        finally:
+            _compiling.depth = depth
+
+    def add_overload(self, cres) -> None:
+        if cres.objectmode or _has_wrapper(cres):
+            super().add_overload(cres)
+        else:  # for compiled callers only: typing finds it here, Python calls compile
+            self.overloads[tuple(cres.signature.args)] = cres
+
+    def _with_wrapper(self, sig):
+        """The entry point of ``sig`` for Python, compiled again if it has no wrapper."""
+        args, return_type = sigutils.normalize_signature(sig)
+        cres = self.overloads[tuple(args)]
+        if cres.objectmode or _has_wrapper(cres):
+            return cres.entry_point
+        details = {"dispatcher": self, "args": args, "return_type": return_type}
+        with numba.core.event.trigger_event("numba:compile", data=details):
+            cres = self._compiler.compile(tuple(args), return_type)
+            self.add_overload(cres)
+        self._cache.save_overload(sig, cres)
+        return cres.entry_point
+
+
+def _has_wrapper(cres) -> bool:
+    return cres.library.get_pointer_to_function(cres.fndesc.llvm_cpython_wrapper_name) != 0
+
+
+def _njit(**options):
+    """numba's ``njit(**options)`` (its target options as numba 0.59-0.68's decorator sets
+    them), with fjm's ``Dispatcher``."""
+    cache = options.pop("cache", False)
+    options = {**options, "nopython": True, "boundscheck": None}
+
+    def decorate(fn):
+        if numba.config.DISABLE_JIT:
+            return fn
+        disp = Dispatcher(py_func=fn, locals={}, targetoptions=dict(options))
+        if cache:
+            disp.enable_caching()
+        return disp
+
+    return decorate
+
+
+# No function here is taken as a C callback or a first-class function value, so none needs the
+# C wrapper (``Dispatcher``).
+OPTIONS = {"cache": True, "error_model": "numpy", "no_cfunc_wrapper": True}
+jit = _njit(**OPTIONS)
 
 
 @functools.cache  # once per process
@@ -236,12 +316,12 @@ numba.core.event.register("numba:compile", _OnFirstCompile())
 # For the closed-loop right-hand side, called four times per RK4 step: inlined at numba-IR level
 # into its callers (the loop ran about 30 % faster than with a call, measured with jit_loop
 # below too), at the price of a longer first compilation.
-jit_inline = njit(cache=True, error_model="numpy", inline="always")
+jit_inline = _njit(**OPTIONS, inline="always")
 
 # For small functions called from many places (the sine, core.trig): compiled once per signature
 # and cached like ``jit``, and inlined by LLVM (``alwaysinline``) where ``jit_inline`` copies
 # the function's IR into every caller, where numba types it again.
-jit_llvm_inline = njit(cache=True, error_model="numpy", forceinline=True)
+jit_llvm_inline = _njit(**OPTIONS, forceinline=True)
 
 # The RK4 loop (loops.rk4._run_steps) and everything it calls: compiled without numba's
 # reference-counted memory management (NRT). Arrays then come in without a meminfo and no call
@@ -260,9 +340,7 @@ try:
 except ImportError:
     _HAS_NRT_OPTION = False
 jit_loop = (
-    njit(cache=True, error_model="numpy", _nrt=False, nogil=True)
-    if _HAS_NRT_OPTION
-    else njit(cache=True, error_model="numpy", nogil=True)
+    _njit(**OPTIONS, _nrt=False, nogil=True) if _HAS_NRT_OPTION else _njit(**OPTIONS, nogil=True)
 )
 
 # The batched loop (fjm_cli.loops.batched) vectorises across sweep points only when LLVM knows that
@@ -284,9 +362,7 @@ try:
         HAS_NOALIAS = False
 except ImportError:
     HAS_NOALIAS = False
-jit_batch = (
-    njit(cache=True, error_model="numpy", _nrt=False, noalias=True) if HAS_NOALIAS else jit_loop
-)
+jit_batch = _njit(**OPTIONS, _nrt=False, noalias=True) if HAS_NOALIAS else jit_loop
 
 
 def jit_batch_part(fn):
