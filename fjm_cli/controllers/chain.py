@@ -45,7 +45,7 @@ from fjm_cli.controllers.backstepping import Gains
 from fjm_cli.controllers.common import dot_at, norm_at
 from fjm_cli.core.approximators import N_INPUTS, basis
 from fjm_cli.core.jit import jit, jit_inline, jit_loop
-from fjm_cli.core.trig import fsin, fsincos_ir
+from fjm_cli.core.trig import fsin, fsin_ir, fsincos_ir
 from fjm_cli.plants import chain as ch
 
 
@@ -95,8 +95,6 @@ class JointLaw(NamedTuple):
     df2: np.ndarray  # the motor residual filter's derivative
     A: np.ndarray  # the known part of the link acceleration
     in1: np.ndarray  # the link residual filter's input n1 + (a0 - A)
-    sin_phi: np.ndarray  # sin and cos of the measured absolute angles
-    cos_phi: np.ndarray
 
     @classmethod
     def zeros(cls, n: int) -> JointLaw:
@@ -298,8 +296,6 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
     # the nominal model's link accelerations at the measured state (no torque needed for them)
     ch.chain_rhs(xm, c.zero, c.zero, c.zero, c.nominal, w, c.a0, False)
     ch.absolute(xm, w.phi, w.dphi)
-    for j in range(n):  # one sine and cosine per angle, for every joint's G_i and its rates
-        L.sin_phi[j], L.cos_phi[j] = fsincos_ir(w.phi[j])
     size = 2 * nb + 4
     for i in range(n):
         o = 4 * n + i * size
@@ -311,7 +307,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
             pp += c.phi[i, j] * c.phi[i, j]
         G = 0.0
         for j in range(i, n):
-            G += c.gb[j] * L.sin_phi[j]
+            G += c.gb[j] * fsin_ir(w.phi[j])
         b0 = c.nominal.links[ch.STIFFNESS, i] / c.D0[i]
         A = b0 * (xm[4 * i + 2] - xm[4 * i]) - G / c.D0[i]
         L.n1[i] = dot_at(z, o, c.phi[i])
@@ -331,7 +327,7 @@ def model_neural_chain_law(c: ModelNeuralChainCtl, z, xm, R) -> None:
         for j in range(n):
             ddphi += L.a_hat[j]
             if j >= i:
-                s, cs = L.sin_phi[j], L.cos_phi[j]
+                s, cs = fsincos_ir(w.phi[j])
                 g0 += c.gb[j] * s
                 g1 += c.gb[j] * cs * w.dphi[j]
                 g2 += c.gb[j] * (cs * ddphi - s * w.dphi[j] * w.dphi[j])
