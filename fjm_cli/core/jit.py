@@ -62,14 +62,16 @@ class Dispatcher(CPUDispatcher):
     argument, every array of a NamedTuple too) and from C; each wrapper is lowered, optimised
     and emitted, although fjm calls most of its functions from compiled code only, and none
     from C (``no_cfunc_wrapper``). So a compile that another compile asks for (a callee, typed
-    inside its caller) gets neither, and a compile that Python asks for (the loops, or any
-    function called from Python, whose signature may have been compiled or cached for compiled
-    callers) compiles it again with the CPython wrapper and caches that. A wrapperless
-    overload never enters numba's dispatch table, whose entries Python calls directly (their
-    pointer would be null): a Python call with its types reaches ``compile``. The machine code
-    of the function is the same either way; the wrappers only call it. Measured in fresh
-    caches: 0.3-0.5 s of each kind's first compile for the C wrappers, about 0.6 s more for the
-    CPython wrappers (docs/speed.md, "Wrappers only where called")."""
+    inside its caller) builds neither, and a compile that Python asks for (the loops, or any
+    function called from Python) builds the CPython wrapper, compiling the function again if
+    its signature was compiled or cached for compiled callers only; that one is cached. A
+    wrapperless overload never enters numba's dispatch table, whose entries Python calls
+    directly (their pointer would be null): a Python call with its types reaches ``compile``.
+    The wrappers only call the function: the loop's machine code was the same (``run_steps``
+    of the paper's and the chain's CNN, names aside), a few record functions' differed, and
+    five configs' runs hashed the same before and after. Measured in fresh caches, both
+    wrappers together: 0.3-1.0 s (5-13 %) of each scalar kind's first compile, up to 11 % of
+    a batched loop's (docs/speed.md, "Wrappers only where called")."""
 
     def compile(self, sig):
         depth = getattr(_compiling, "depth", 0)
