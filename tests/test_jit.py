@@ -335,6 +335,10 @@ def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
     a Python call then compiles it again with one and gives the right value, both in the
     process that compiled it and in one that loads the wrapperless version from the cache
     (where numba's own dispatcher would call a null pointer and crash)."""
+    assert _jit._WRAPPERS_CHECKED, (
+        "a numba release Dispatcher was not checked on: check its compile and add_overload "
+        "against numba's Dispatcher, then widen _WRAPPERS_CHECKED"
+    )
     (tmp_path / "wrapmod.py").write_text(_WRAPPER_MODULE)
     first = _wrapper_run(tmp_path, "outer inner")
     assert first[0] == ["outer", 14.0, False, ["outer", "inner"]], first

@@ -53,6 +53,9 @@ numba.config.CACHE_DIR = str(cache_dir())
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 _compiling = threading.local()  # .depth: how many of fjm's compiles this thread is inside
+# the numba releases whose dispatcher ``Dispatcher`` was checked on (tests/test_jit.py; CI's
+# floors run it on 0.59.1); on others it is numba's own, every function with its wrapper
+_WRAPPERS_CHECKED = (0, 59) <= numba.version_info[:2] <= (0, 68)
 
 
 class Dispatcher(CPUDispatcher):
@@ -74,6 +77,8 @@ class Dispatcher(CPUDispatcher):
     a batched loop's (docs/speed.md, "Wrappers only where called")."""
 
     def compile(self, sig):
+        if not _WRAPPERS_CHECKED:
+            return super().compile(sig)
         depth = getattr(_compiling, "depth", 0)
         _compiling.depth = depth + 1
         try:
@@ -88,7 +93,7 @@ class Dispatcher(CPUDispatcher):
             _compiling.depth = depth
 
     def add_overload(self, cres) -> None:
-        if cres.objectmode or _has_wrapper(cres):
+        if not _WRAPPERS_CHECKED or cres.objectmode or _has_wrapper(cres):
             super().add_overload(cres)
         else:  # for compiled callers only: typing finds it here, Python calls compile
             self.overloads[tuple(cres.signature.args)] = cres
