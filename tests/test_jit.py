@@ -298,6 +298,10 @@ def inner(x):
 @jit
 def outer(x):
     return inner(x) * 2.0
+
+@jit
+def outer2(x):
+    return inner(x) - 1.0
 """
 
 
@@ -334,7 +338,8 @@ def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
     """``jit.Dispatcher``: ``inner``, compiled for its compiled caller, has no CPython wrapper;
     a Python call then compiles it again with one and gives the right value, both in the
     process that compiled it and in one that loads the wrapperless version from the cache
-    (where numba's own dispatcher would call a null pointer and crash)."""
+    (where numba's own dispatcher would call a null pointer and crash), and a new caller
+    links the wrapperless callee from the cache."""
     assert _jit._WRAPPERS_CHECKED, (
         "a numba release Dispatcher was not checked on: check its compile and add_overload "
         "against numba's Dispatcher, then widen _WRAPPERS_CHECKED"
@@ -350,3 +355,7 @@ def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
     assert again[0] == ["inner", 7.0, True, ["inner"]], again  # loaded wrapperless, compiled
     assert again[1] == ["outer", 14.0, True, ["inner"]], again  # outer from the cache
     assert _wrapper_run(tmp_path, "inner")[0] == ["inner", 7.0, True, []]  # cached with it
+    # a new caller of a wrapperless callee from the cache links it without compiling it
+    shutil.rmtree(tmp_path / "cache")
+    assert _wrapper_run(tmp_path, "outer")[0][2] is False
+    assert _wrapper_run(tmp_path, "outer2")[0] == ["outer2", 6.0, False, ["outer2"]]
