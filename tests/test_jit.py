@@ -340,9 +340,9 @@ def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
     process that compiled it and in one that loads the wrapperless version from the cache
     (where numba's own dispatcher would call a null pointer and crash), and a new caller
     links the wrapperless callee from the cache."""
-    assert _jit._WRAPPERS_CHECKED, (
+    assert _jit.NUMBA_CHECKED, (
         "a numba release Dispatcher was not checked on: check its compile and add_overload "
-        "against numba's Dispatcher, then widen _WRAPPERS_CHECKED"
+        "against numba's Dispatcher, then widen NUMBA_CHECKED"
     )
     (tmp_path / "wrapmod.py").write_text(_WRAPPER_MODULE)
     first = _wrapper_run(tmp_path, "outer inner")

@@ -52,10 +52,12 @@ numba.config.CACHE_DIR = str(cache_dir())
 # inlining the controller into the loop trips a pedantic SSA check; the code is correct
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
+# whether this numba is one that fjm's changes to its internals (``Dispatcher`` and the patches
+# below) were checked on: 0.59-0.68 (tests/test_jit.py, on 0.68.1 and, in CI's floors, 0.59.1);
+# on others numba's own code runs, slower and with the same bits
+NUMBA_CHECKED = (0, 59) <= numba.version_info[:2] <= (0, 68)
+
 _compiling = threading.local()  # .depth: how many of fjm's compiles this thread is inside
-# the numba releases whose dispatcher ``Dispatcher`` was checked on (tests/test_jit.py; CI's
-# floors run it on 0.59.1); on others it is numba's own, every function with its wrapper
-_WRAPPERS_CHECKED = (0, 59) <= numba.version_info[:2] <= (0, 68)
 
 
 class Dispatcher(CPUDispatcher):
@@ -77,7 +79,7 @@ class Dispatcher(CPUDispatcher):
     a batched loop's (docs/speed.md, "Wrappers only where called")."""
 
     def compile(self, sig):
-        if not _WRAPPERS_CHECKED:
+        if not NUMBA_CHECKED:
             return super().compile(sig)
         depth = getattr(_compiling, "depth", 0)
         _compiling.depth = depth + 1
@@ -93,7 +95,7 @@ class Dispatcher(CPUDispatcher):
             _compiling.depth = depth
 
     def add_overload(self, cres) -> None:
-        if not _WRAPPERS_CHECKED or cres.objectmode or _has_wrapper(cres):
+        if not NUMBA_CHECKED or cres.objectmode or _has_wrapper(cres):
             super().add_overload(cres)
         else:  # for compiled callers only: typing finds it here, Python calls compile
             self.overloads[tuple(cres.signature.args)] = cres
@@ -156,7 +158,7 @@ def _cheap_scope_copies() -> None:
 
     from numba.core import inline_closurecall, ir
 
-    if numba.version_info[:2] > (0, 68):  # not checked: numba's own, slower and the same
+    if not NUMBA_CHECKED:
         return
     worker = inline_closurecall.InlineWorker
     if getattr(worker.inline_ir, "_fjm_cheap", False) or hasattr(ir.Scope, "__deepcopy__"):
@@ -206,7 +208,7 @@ def _inline_overloads_typed_once() -> None:
     they give the same bits)."""
     if os.environ.get("FJM_NUMBA_INLINE_OVERLOADS") == "1":
         return
-    if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
+    if not NUMBA_CHECKED:
         return
     from numba.core import types
     from numba.core.typing import templates
@@ -283,7 +285,7 @@ def _one_optimisation_pipeline() -> None:
     tell the two builds apart: they give the same bits)."""
     if os.environ.get("FJM_LLVM_FUNCTION_PASSES") == "1":
         return
-    if not (0, 59) <= numba.version_info[:2] <= (0, 68):  # not checked on others
+    if not NUMBA_CHECKED:
         return
     from numba.core import codegen
 
