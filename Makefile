@@ -6,7 +6,7 @@ FJM    := $(BIN)/fjm
 STAMP  := $(VENV)/.installed
 CORE   := $(VENV)/.core
 
-.PHONY: help install test test-floors lint format paper gate bench fuzz sweep-gains sweep-order scenarios robustness robust robust-chain ablation tune chain chain-scenarios campaign clean
+.PHONY: help install test test-floors lint format paper gate bench plans fuzz sweep-gains sweep-order scenarios robustness robust robust-chain ablation tune chain chain-scenarios campaign clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
@@ -49,6 +49,9 @@ lint: $(STAMP)  ## ruff check
 
 format: $(STAMP)  ## ruff format
 	$(BIN)/ruff format fjm_cli tests bench
+
+plans: $(STAMP)  ## record the callees a helper process compiles beside a first compile: fjm_cli/sim/plans.json
+	$(BIN)/python -m fjm_cli.sim.precompile record
 
 bench: $(STAMP)  ## speed: loop vs solve_ivp, chains, first runs and compile times, sweeps batched vs scalar, imports
 	$(BIN)/python bench/bench_loop.py

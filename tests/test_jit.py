@@ -12,13 +12,14 @@ from pathlib import Path
 
 from numba import njit
 
+from fjm_cli.core import cache_key
 from fjm_cli.core import jit as _jit
 
 PACKAGE = Path(_jit.__file__).resolve().parent.parent
 
 
 def test_every_module_that_compiles_is_in_the_cache_key():
-    keyed = set(_jit.core_sources())
+    keyed = set(cache_key.core_sources())
     assert keyed and all(p.suffix == ".py" for p in keyed)
     compiling = set()
     for f in PACKAGE.rglob("*.py"):

@@ -41,7 +41,7 @@ def test_a_sweep_says_which_loop_its_workers_compile(tmp_path, monkeypatch, caps
 
     markers = {"batched-neural": tmp_path / "b", "batched-chain-neural": tmp_path / "bc"}
     monkeypatch.setattr(notice, "batch_marker", markers.__getitem__)
-    monkeypatch.setattr(notice, "_marker", lambda exp: tmp_path / "scalar")
+    monkeypatch.setattr(notice, "marker", lambda exp: tmp_path / "scalar")
     monkeypatch.delenv("CI", raising=False)
     link = {"mass": 1.0, "length": 1.0, "com_distance": 0.5, "inertia": 0.1, "stiffness": 100.0,
             "motor_inertia": 0.5}  # fmt: skip

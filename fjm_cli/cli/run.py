@@ -51,10 +51,14 @@ def run(
     Example: fjm run configs/paper/cnn.yaml --set controller.gains.k1=2.0
     """
     from fjm_cli.io.config import load_experiment
-    from fjm_cli.studies.runs import cached_run, default_run_dir, run_to_dir
 
     with invalid_input_exits():
         exp = load_experiment(experiment, set_ or [], overlay)
+        from fjm_cli.sim import precompile
+
+        precompile.ahead(exp)  # a first compile's helper process, while numba loads here
+        from fjm_cli.studies.runs import cached_run, default_run_dir, run_to_dir
+
         folder = out or default_run_dir(exp)
         cached = None if force else cached_run(exp, folder)
         if cached is None:

@@ -6,11 +6,9 @@ would make the low digits depend on the processor).
 """
 
 import functools
-import hashlib
 import os
 import threading
 import warnings
-from pathlib import Path
 
 import numba
 import numba.core.event
@@ -19,35 +17,9 @@ from numba.core.compiler_lock import global_compiler_lock
 from numba.core.errors import NumbaIRAssumptionWarning
 from numba.core.registry import CPUDispatcher
 
-# numba's cache checks only the file that defines a function, so a loop cached from an old
-# version of a module it calls would run stale code. Key the cache on every core source: the
-# cache lives in a folder named by a hash of every module of the numerical packages
-# (CORE_PACKAGES: all that compiled code may import), so any edit of one of them compiles
-# afresh. The folder is FJM_CACHE_DIR, else NUMBA_CACHE_DIR, else ~/.cache/fjm. A plugin's own
-# source keys its compiled type (fjm_cli.controllers.plugin_types).
-CORE_PACKAGES = ("core", "plants", "controllers", "loops")
+from fjm_cli.core.cache_key import cache_dir
 
-
-def core_sources() -> list[Path]:
-    """Every source file of the numerical packages, in a fixed order."""
-    root = Path(__file__).resolve().parent.parent
-    return sorted(p for pkg in CORE_PACKAGES for p in (root / pkg).rglob("*.py"))
-
-
-def core_digest() -> str:
-    root = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256(numba.__version__.encode())
-    for path in core_sources():
-        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def cache_dir() -> Path:
-    base = os.environ.get("FJM_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
-    root = Path(base) if base else Path.home() / ".cache" / "fjm"
-    return root / f"numba-{core_digest()}"
-
-
+# the cache folder, keyed on every core source (fjm_cli.core.cache_key)
 numba.config.CACHE_DIR = str(cache_dir())
 # inlining the controller into the loop trips a pedantic SSA check; the code is correct
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)

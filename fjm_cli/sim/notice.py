@@ -31,38 +31,42 @@ def loop_name(exp) -> str:
     return f"{'chain' if exp.is_chain else 'single-link'} {exp.controller.kind}"
 
 
-def _marker(exp) -> Path:
-    from fjm_cli.core import jit as _jit  # its cache folder only (this module compiles nothing)
+def marker(exp) -> Path:
+    from fjm_cli.core.cache_key import cache_dir  # (without numba)
 
     tag = loop_name(exp).replace(" ", "-")
     sha = getattr(exp.controller, "sha256", None)
-    return _jit.cache_dir() / f"compiled-{tag}{'-' + sha[:16] if sha else ''}"
+    return cache_dir() / f"compiled-{tag}{'-' + sha[:16] if sha else ''}"
 
 
 @contextlib.contextmanager
 def compiling(exp) -> Iterator[None]:
     """Around an experiment's first chunk of steps: announce a compile the cache does not
     hold yet, and mark it compiled when the chunk returns."""
-    marker = _marker(exp)
+    mark = marker(exp)
     name = loop_name(exp)
     about = ABOUT.get(name)
     text = f"compiling the {name} loop (once{f', about {about} s' if about else ''})"
-    if marker.exists():  # numba's cache may still miss (another checkout, a new mtime)
+    if mark.exists():  # numba's cache may still miss (another checkout, a new mtime)
         with _said_if_compiled(text):
             yield
         return
+    from fjm_cli.sim.precompile import helping
+    from fjm_cli.sim.warm import short_name
+
     if ENABLED and sys.stderr.isatty() and not os.environ.get("CI"):
         from rich.console import Console
 
-        with Console(stderr=True).status(text):
+        with Console(stderr=True).status(text), helping(short_name(name)):
             yield
     else:
         if ENABLED:
             print(f"fjm: {text}", file=sys.stderr, flush=True)
-        yield
+        with helping(short_name(name)):
+            yield
     with contextlib.suppress(OSError):
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.touch()
+        mark.parent.mkdir(parents=True, exist_ok=True)
+        mark.touch()
 
 
 @contextlib.contextmanager
@@ -96,9 +100,9 @@ def batch_name(exp) -> str:
 
 def batch_marker(name: str) -> Path:
     """The marker of the batched loop ``name`` (``batch_name``)."""
-    from fjm_cli.core import jit as _jit
+    from fjm_cli.core.cache_key import cache_dir
 
-    return _jit.cache_dir() / f"compiled-{name}"
+    return cache_dir() / f"compiled-{name}"
 
 
 def announce(exp, batched: bool) -> None:
@@ -106,14 +110,14 @@ def announce(exp, batched: bool) -> None:
     compile first when the cache does not hold it yet, and that ``fjm warm`` does it ahead."""
     if not (ENABLED and sys.stderr.isatty() and not os.environ.get("CI")):
         return
-    name, marker = loop_name(exp), _marker(exp)
+    name, mark = loop_name(exp), marker(exp)
     if batched:
         from fjm_cli.sim.batch import batch_key
 
         if batch_key(exp) is not None:
             name = batch_name(exp)
-            marker = batch_marker(name)
-    if marker.exists():
+            mark = batch_marker(name)
+    if mark.exists():
         return
     about = ABOUT.get(name)
     when = f"once, about {about} s" if about else "once"

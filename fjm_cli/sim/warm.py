@@ -68,7 +68,7 @@ def _marker(name: str):
 
     if name in BATCHES:
         return notice.batch_marker(BATCHES[name])
-    return notice._marker(validate({**KINDS[name], "simulation": SIM}))
+    return notice.marker(validate({**KINDS[name], "simulation": SIM}))
 
 
 def compile_kind(name: str) -> tuple[str, float, bool]:
@@ -104,6 +104,12 @@ def _first_run(name: str) -> float:
     return time.perf_counter() - t0
 
 
+def _alone() -> None:
+    from fjm_cli.sim import precompile
+
+    precompile.ALONE = True
+
+
 def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
     """Compile (or load) every kind, ``jobs`` processes at a time; seconds per kind."""
     return {name: s for name, (s, _) in _warm(jobs, names).items()}
@@ -112,7 +118,9 @@ def warm(jobs: int = 2, names: list[str] | None = None) -> dict[str, float]:
 def _warm(jobs: int, names: list[str] | None) -> dict[str, tuple[float, bool]]:
     """{name: (seconds, compiled)} of every kind, ``jobs`` processes at a time."""
     names = names or [*KINDS, *BATCHES]
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+    # one kind: its worker may start a helper process for the idle core (sim.precompile)
+    alone = {"initializer": _alone} if len(names) == 1 else {}
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), **alone) as pool:
         return {name: (s, compiled) for name, s, compiled in pool.map(compile_kind, names)}
 
 
@@ -141,7 +149,7 @@ def select(wanted: list[str]) -> list[str]:
 
 def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
     # (only its cache folder: warm defines no compiled function)
-    from fjm_cli.core import jit as _jit
+    from fjm_cli.core import cache_key as _jit
 
     jobs = min(jobs, os.cpu_count() or 1)
     every = len(names) == len(KINDS) + len(BATCHES)
