@@ -7,7 +7,9 @@ matters is the ratio. The loop is also timed against a baseline version of fjm (
 revision FJM_BENCH_BASELINE, default a472f22: the loop before controllers became parts), run
 from an extracted copy in a subprocess of this same run, alternating with this version.
 It also times the two-link chains against the single link, and, in fresh numba caches, the
-first ``fjm run`` before and after compiling at install, with the compile time of each kind.
+first ``fjm run`` before and after compiling at install, with the compile time of each kind,
+and the first runs of the paper's and the chain's CNN in one process against two (the helper
+process of a first compile, fjm_cli.sim.precompile).
 Writes results/bench/loop.json.
 """
 
@@ -208,25 +210,47 @@ def time_plugin(rounds: int = 5) -> dict:
     return out
 
 
+def _first_run(cache: str, config: Path = CONFIG, helper: bool = True) -> float:
+    """The wall time of ``fjm run config`` with numba's cache in ``cache``, with or without
+    the helper process of a first compile (``FJM_PRECOMPILE``, fjm_cli.sim.precompile)."""
+    import tempfile
+
+    fjm = Path(sys.executable).with_name("fjm")
+    env = {**os.environ, "FJM_CACHE_DIR": cache, "FJM_PRECOMPILE": "1" if helper else "0"}
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        subprocess.run([str(fjm), "run", str(config), "--out", out, "--force", "-q"], env=env,
+                       check=True, cwd=ROOT, stderr=subprocess.DEVNULL)  # fmt: skip
+        return time.perf_counter() - t0
+
+
+def time_helper(rounds: int = 2) -> dict:
+    """The first ``fjm run`` in a fresh cache, one process against two (the helper process
+    compiles the callees), alternated; best of ``rounds`` each."""
+    import tempfile
+
+    out = {}
+    for config in (CONFIG, ROOT / "configs" / "chain" / "2link-neural.yaml"):
+        times: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(rounds):
+            for helper in (False, True):
+                with tempfile.TemporaryDirectory() as cache:
+                    times[helper].append(_first_run(cache, config, helper))
+        name = config.relative_to(ROOT).as_posix()
+        alone, helped = min(times[False]), min(times[True])
+        out[name] = {"one_process_s": alone, "with_helper_s": helped}
+        print(f"first fjm run {name} in a fresh cache: {alone:.2f} s in one process, "
+              f"{helped:.2f} s with the helper process ({helped / alone:.2f}x)")  # fmt: skip
+    return out
+
+
 def time_first_runs() -> dict:
     """In fresh numba caches: the first ``fjm run configs/paper/cnn.yaml`` without and after
     ``python -m fjm_cli.sim.warm`` (what ``make install`` runs), and the compile time of every
     kind (warm, one process, so the kinds compiled later reuse the shared pieces)."""
     import tempfile
 
-    fjm = Path(sys.executable).with_name("fjm")
-
-    def first_run(cache: str) -> float:
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            subprocess.run(
-                [str(fjm), "run", str(CONFIG), "--out", out, "--force", "-q"],
-                env={**os.environ, "FJM_CACHE_DIR": cache},
-                check=True,
-                cwd=ROOT,
-            )
-            return time.perf_counter() - t0
-
+    first_run = _first_run
     with tempfile.TemporaryDirectory() as cold, tempfile.TemporaryDirectory() as warm_dir:
         cold_s = first_run(cold)
         t0 = time.perf_counter()
@@ -285,6 +309,7 @@ def main() -> None:
     chains = time_chains()
     plugin = time_plugin()
     first = time_first_runs()
+    first["helper"] = time_helper()
     report = {
         "plugin_pd": plugin,
         "first_runs": first,

@@ -8,13 +8,15 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-from rich.table import Table
-from rich.text import Text
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+    from rich.text import Text
 
 from fjm_cli.io.atomic import OutputDirError
 from fjm_cli.io.yamlio import ExperimentError
@@ -24,14 +26,37 @@ EXIT_OK, EXIT_DIVERGED, EXIT_INVALID, EXIT_GATE, EXIT_ENVIRONMENT = 0, 1, 2, 3, 
 EXTRA_UNITS = {"t_end": "s", "diverged_at": "s", "overshoot": "%", "rise_time": "s",
                "settling_time": "s"}  # fmt: skip
 
+
 # No markup: messages hold paths, field lists and install hints with brackets ("[tune]"),
 # which rich would take as markup and drop. Colour goes through ``labelled`` instead.
-out_console = Console(markup=False)
-err_console = Console(stderr=True, soft_wrap=True, markup=False)
+class _LazyConsole:
+    """A rich Console made on first use: rich takes some 20 ms to import, which a quiet
+    ``fjm run -q`` (or one whose only output is a file) never needs."""
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+        self._console: Console | None = None
+
+    @property
+    def console(self) -> Console:
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return self._console
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.console, name)
+
+
+out_console: Console = _LazyConsole(markup=False)  # type: ignore[assignment]
+err_console: Console = _LazyConsole(stderr=True, soft_wrap=True, markup=False)  # type: ignore[assignment]
 
 
 def labelled(label: str, style: str, message: str) -> Text:
     """``label`` in ``style``, then ``message`` as it is (never read as markup)."""
+    from rich.text import Text
+
     return Text.assemble((label, style), " ", message)
 
 
@@ -213,6 +238,14 @@ class LazyProgress:
 
     def _ensure(self, total: int) -> None:
         if self.progress is None and self.enabled and time.monotonic() - self.start > self.delay:
+            from rich.progress import (
+                BarColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
             self.progress = Progress(
                 TextColumn("[bold]{task.description}"),
                 BarColumn(),
@@ -220,7 +253,7 @@ class LazyProgress:
                 TextColumn("{task.fields[extra]}"),
                 TimeElapsedColumn(),
                 TimeRemainingColumn(),
-                console=err_console,
+                console=err_console.console,  # type: ignore[attr-defined]
                 transient=True,
             )
             self.progress.start()
@@ -250,6 +283,8 @@ def step_progress(bar: LazyProgress) -> Callable[[int, int], None]:
 
 
 def metrics_table(metrics: dict[str, Any], title: str) -> Table:
+    from rich.table import Table
+
     from fjm_cli.core.metrics import METRIC_UNITS
 
     def fmt(v: Any) -> str:
