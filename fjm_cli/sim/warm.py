@@ -76,6 +76,10 @@ def compile_kind(name: str) -> tuple[str, float, bool]:
     load, and whether numba compiled anything (its "numba:compile" event fires on a cache miss
     only: fjm's markers can say "compiled" where numba's cache, keyed on each source's path and
     modification time, misses, as in another checkout of the same sources)."""
+    if name in KINDS and not _marker(name).exists():
+        from fjm_cli.sim import precompile
+
+        precompile.start(short_name(name))  # (before numba loads here)
     from numba.core import event
 
     with event.install_recorder("numba:compile") as compiles:
