@@ -219,8 +219,9 @@ def _first_run(cache: str, config: Path = CONFIG, helper: bool = True) -> float:
     env = {**os.environ, "FJM_CACHE_DIR": cache, "FJM_PRECOMPILE": "1" if helper else "0"}
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        subprocess.run([str(fjm), "run", str(config), "--out", out, "--force", "-q"], env=env,
-                       check=True, cwd=ROOT, stderr=subprocess.DEVNULL)  # fmt: skip
+        r = subprocess.run([str(fjm), "run", str(config), "--out", out, "--force", "-q"],
+                           env=env, cwd=ROOT, stderr=subprocess.DEVNULL)  # fmt: skip
+        assert r.returncode in (0, 1), f"fjm run {config}: exit {r.returncode}"  # 1: diverged
         return time.perf_counter() - t0
 
 
