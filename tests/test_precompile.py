@@ -95,6 +95,49 @@ def test_a_run_takes_the_helpers_callees_and_gives_the_same_result(tmp_path: Pat
                 assert a[key][()].tobytes() == b[key][()].tobytes(), key
 
 
+ASM = r"""
+import gc, hashlib, re, sys
+from numba.core.registry import CPUDispatcher
+from fjm_cli.sim.simulation import simulate
+simulate("baselines/pd", sets=["simulation.duration=0.01", "simulation.steady_state_from=0.0"])
+(loop,) = [d for d in gc.get_objects()
+           if isinstance(d, CPUDispatcher) and d.py_func.__name__ == "run_steps"
+           and d.signatures]
+asm = loop.inspect_asm(loop.signatures[0])
+# the machine code of each function, its labels and the names' unique ids left out
+funcs, cur = {}, None
+for line in asm.splitlines():
+    m = re.match(r"^(_ZN[^:\s]+):", line)
+    if m:
+        cur = re.sub(r"B\d+v\d+B\d+\w+", "", m.group(1))
+        funcs[cur] = []
+    elif cur:
+        line = re.sub(r"\.L\w+", "L", re.sub(r"B\d+v\d+B\d+\w+|v\d+B\d+\w+", "", line))
+        funcs[cur].append(line)
+for name in sorted(funcs):
+    print(name, hashlib.sha256("\n".join(funcs[name]).encode()).hexdigest())
+"""
+
+
+@pytest.mark.skipif(not jit.NUMBA_CHECKED, reason="numba's own Dispatcher: no helper")
+def test_the_loop_is_the_same_machine_code_with_the_helpers_callees(tmp_path: Path) -> None:
+    """The helper compiles each callee as the loop would (numba's inherited flags: no NRT),
+    so the loop that links them is the same machine code as one compiled alone; a callee with
+    NRT made the chain CNN's loop 1.3x slower, the same bits."""
+    env = {**os.environ, "FJM_PRECOMPILE": "0"}
+    code = ("import sys; from fjm_cli.sim import precompile as p; "
+            f"p.help_compile('pd', sys.argv[1], {os.getpid()})")  # fmt: skip
+    out = {}
+    for name in ("alone", "helped"):
+        env["FJM_CACHE_DIR"] = str(tmp_path / name)
+        if name == "helped":
+            cache = str(tmp_path / name / jit.cache_dir().name)
+            subprocess.run([sys.executable, "-c", code, cache], env=env, check=True)
+        out[name] = subprocess.run([sys.executable, "-c", ASM], env=env, capture_output=True,
+                                   text=True, check=True).stdout  # fmt: skip
+    assert out["alone"].count("\n") >= 3 and out["helped"] == out["alone"]
+
+
 def test_the_helper_starts_only_where_a_core_is_free(monkeypatch) -> None:
     monkeypatch.delenv("FJM_PRECOMPILE", raising=False)
     started = []

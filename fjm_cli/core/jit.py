@@ -324,6 +324,20 @@ jit_loop = (
     _njit(**OPTIONS, _nrt=False, nogil=True) if _HAS_NRT_OPTION else _njit(**OPTIONS, nogil=True)
 )
 
+
+def loop_flags():
+    """numba's compile flags of a ``jit_loop`` function. A callee compiled inside it inherits
+    some of them (numba's ConfigStack: ``nrt``, ``fastmath``, ``error_model``, ``forceinline``),
+    so a callee compiled outside any loop for one (``fjm_cli.sim.precompile``) compiles under
+    these; with NRT it would differ, and numba's cache, whose key holds no flags, would hand
+    that version to the loop."""
+    from numba.core import compiler
+
+    disp = jit_loop(lambda: None)
+    flags = compiler.Flags()
+    disp.targetdescr.options.parse_as_flags(flags, disp.targetoptions)
+    return flags
+
 # The batched loop (fjm_cli.loops.batched) vectorises across sweep points only when LLVM knows that
 # its arrays do not overlap; numba can say so with the private ``noalias`` flag (its parallel
 # backend sets it for the kernels it generates), which marks every array pointer of the

@@ -194,24 +194,34 @@ def help_compile(name: str, cache: str, parent: int) -> int:
 
     if str(jit.cache_dir()) != cache or not jit.NUMBA_CHECKED:
         return 0  # other sources than the parent's, or a numba Dispatcher was not checked on
+    from numba.core.targetconfig import ConfigStack
+
     done = 0
     jit._compiling.depth = 1  # as a callee typed inside its caller: no Python wrapper
-    for module, attr, sig in reversed(_plans().get(name, [])):
-        if stopping or os.getppid() != parent:
-            break
-        try:
-            disp = getattr(importlib.import_module(module), attr)
-            args = tuple(decode(t) for t in sig)
-        except (ImportError, AttributeError, ValueError):
-            continue  # a stale plan: the parent compiles what it needs
-        if not isinstance(disp, jit.Dispatcher) or args in disp.overloads:
-            continue
-        try:
-            disp.compile(args)
-        except Exception:  # a stale plan: types that a changed function no longer takes
-            continue
-        done += 1
+    with ConfigStack().enter(jit.loop_flags()):  # and with the flags it inherits (no NRT)
+        for module, attr, sig in reversed(_plans().get(name, [])):
+            if stopping or os.getppid() != parent:
+                break
+            done += _compile(module, attr, sig)
     return done
+
+
+def _compile(module: str, attr: str, sig: list) -> int:
+    """Compile one callee of a plan (1), or skip it (0: compiled, or a stale entry)."""
+    from fjm_cli.core import jit
+
+    try:
+        disp = getattr(importlib.import_module(module), attr)
+        args = tuple(decode(t) for t in sig)
+    except (ImportError, AttributeError, ValueError):
+        return 0  # a stale plan: the parent compiles what it needs
+    if not isinstance(disp, jit.Dispatcher) or args in disp.overloads:
+        return 0
+    try:
+        disp.compile(args)
+    except Exception:  # a stale plan: types that a changed function no longer takes
+        return 0
+    return 1
 
 
 # ---- recording the plans ----------------------------------------------------------------
