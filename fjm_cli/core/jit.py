@@ -338,6 +338,7 @@ def loop_flags():
     disp.targetdescr.options.parse_as_flags(flags, disp.targetoptions)
     return flags
 
+
 # The batched loop (fjm_cli.loops.batched) vectorises across sweep points only when LLVM knows that
 # its arrays do not overlap; numba can say so with the private ``noalias`` flag (its parallel
 # backend sets it for the kernels it generates), which marks every array pointer of the
