@@ -104,7 +104,7 @@ simulate("baselines/pd", sets=["simulation.duration=0.01", "simulation.steady_st
            if isinstance(d, CPUDispatcher) and d.py_func.__name__ == "run_steps"
            and d.signatures]
 asm = loop.inspect_asm(loop.signatures[0])
-# the machine code of each function, its labels and the names' unique ids left out
+# the machine code of each function, its labels and the names' per-process ids left out
 funcs, cur = {}, None
 for line in asm.splitlines():
     m = re.match(r"^(_ZN[^:\s]+):", line)
@@ -112,7 +112,8 @@ for line in asm.splitlines():
         cur = re.sub(r"B\d+v\d+B\d+\w+", "", m.group(1))
         funcs[cur] = []
     elif cur:
-        line = re.sub(r"\.L\w+", "L", re.sub(r"B\d+v\d+B\d+\w+|v\d+B\d+\w+", "", line))
+        line = re.sub(r"B\d+v\d+B\d+\w+|v\d+B\d+\w+", "", line)
+        line = re.sub(r"\.L\w+", "L", re.sub(r"(\.const\.pickle\w+)\.\d+", r"\1", line))
         funcs[cur].append(line)
 for name in sorted(funcs):
     print(name, hashlib.sha256("\n".join(funcs[name]).encode()).hexdigest())
