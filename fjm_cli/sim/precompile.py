@@ -9,12 +9,15 @@ with the argument types recorded from a compile of the same kind (``plans.json``
 ``make plans``): the two processes meet in the middle, and the loop's own compile (its typing,
 lowering and LLVM) stays in this one.
 
-Nothing here changes what is compiled. The helper compiles exactly what this process would
-(a callee for compiled callers, without a Python wrapper: ``fjm_cli.core.jit.Dispatcher``),
-for the same sources (the cache folder is keyed on them, and the helper checks that it got the
-same one); numba's cache writes each file whole (a temporary file, then a rename), and a
-callee the helper has not finished is one this process compiles itself. A stale plan (types
-that no longer occur) costs the helper's time only.
+Nothing here changes what is compiled. The helper compiles exactly what this process would:
+a callee for compiled callers (without a Python wrapper: ``fjm_cli.core.jit.Dispatcher``),
+under the flags it inherits inside the loop (no NRT: ``jit.loop_flags``; numba's cache key
+holds no flags, and a callee with NRT made the chain CNN's loop 1.3x slower), for the same
+sources (the cache folder is keyed on them, and the helper checks that it got the same one).
+numba's cache writes each file whole (a temporary file, then a rename), and a callee the
+helper has not finished is one this process compiles itself. A stale plan (types that no
+longer occur) costs the helper's time only. tests/test_precompile.py compares the loop's
+machine code with and without the helper's callees.
 
 The helper starts only where a core would sit idle: a first compile in a process that is not
 a pool worker (a sweep's or campaign's workers use both cores), and never with
