@@ -251,9 +251,8 @@ def time_first_runs() -> dict:
     kind (warm, one process, so the kinds compiled later reuse the shared pieces)."""
     import tempfile
 
-    first_run = _first_run
     with tempfile.TemporaryDirectory() as cold, tempfile.TemporaryDirectory() as warm_dir:
-        cold_s = first_run(cold)
+        cold_s = _first_run(cold)
         t0 = time.perf_counter()
         out = subprocess.run(
             [sys.executable, "-c", "import json; from fjm_cli.sim.warm import warm; "
@@ -263,7 +262,7 @@ def time_first_runs() -> dict:
         )  # fmt: skip
         install_s = time.perf_counter() - t0
         kinds = json.loads(out.stdout.strip().splitlines()[-1])
-        warm_s = first_run(warm_dir)
+        warm_s = _first_run(warm_dir)
     for name, secs in kinds.items():
         print(f"compile {name}: {secs:.1f} s")
     print(

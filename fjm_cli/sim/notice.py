@@ -54,15 +54,15 @@ def compiling(exp) -> Iterator[None]:
     from fjm_cli.sim.precompile import helping
     from fjm_cli.sim.warm import short_name
 
-    if ENABLED and sys.stderr.isatty() and not os.environ.get("CI"):
-        from rich.console import Console
+    with helping(short_name(name)):
+        if ENABLED and sys.stderr.isatty() and not os.environ.get("CI"):
+            from rich.console import Console
 
-        with Console(stderr=True).status(text), helping(short_name(name)):
-            yield
-    else:
-        if ENABLED:
-            print(f"fjm: {text}", file=sys.stderr, flush=True)
-        with helping(short_name(name)):
+            with Console(stderr=True).status(text):
+                yield
+        else:
+            if ENABLED:
+                print(f"fjm: {text}", file=sys.stderr, flush=True)
             yield
     with contextlib.suppress(OSError):
         mark.parent.mkdir(parents=True, exist_ok=True)

@@ -40,6 +40,7 @@ from typing import Any
 
 PLANS = Path(__file__).with_name("plans.json")
 FORMAT = 1
+ROOT = str(Path(__file__).resolve().parents[2])  # what holds this fjm_cli, for the helpers
 
 
 # ---- numba types as JSON (the ones fjm's callees take) ----------------------------------
@@ -138,9 +139,8 @@ def start(name: str) -> subprocess.Popen | None:
         return None
     from fjm_cli.core.cache_key import cache_dir
 
-    root = str(Path(__file__).resolve().parents[2])  # the same fjm_cli as this process's
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (ROOT, env.get("PYTHONPATH")) if p)
     cmd = [sys.executable, "-m", "fjm_cli.sim.precompile", "help", name, str(cache_dir()),
            str(os.getpid())]  # fmt: skip
     try:
@@ -274,12 +274,10 @@ def record(names: list[str], jobs: int = 2) -> dict[str, list]:
     import tempfile
     from concurrent.futures import ThreadPoolExecutor
 
-    root = str(Path(__file__).resolve().parents[2])
-
     def one(name: str) -> list:
         with tempfile.TemporaryDirectory(prefix="fjm-plan-") as cache:
             env = {**os.environ, "FJM_CACHE_DIR": cache, "FJM_PRECOMPILE": "0",
-                   "PYTHONPATH": root}  # fmt: skip
+                   "PYTHONPATH": ROOT}  # fmt: skip
             cmd = [sys.executable, "-m", "fjm_cli.sim.precompile", "record-one", name]
             out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
         return json.loads(out.stdout.splitlines()[-1])

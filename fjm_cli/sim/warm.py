@@ -61,14 +61,20 @@ BATCHES = {name: short for name, (short, _) in _BATCHED.items()}
 SIM = {"dt": 1e-3, "duration": 0.003, "steady_state_from": 0.0, "record_every": 1}
 
 
+def _experiment(name: str):
+    """The experiment that a first run of the scalar kind ``name`` runs."""
+    from fjm_cli.io.config import validate
+
+    return validate({**KINDS[name], "simulation": SIM})
+
+
 def _marker(name: str):
     """The file that says the cache holds ``name`` compiled (``fjm_cli.sim.notice``'s)."""
-    from fjm_cli.io.config import validate
     from fjm_cli.sim import notice
 
     if name in BATCHES:
         return notice.batch_marker(BATCHES[name])
-    return notice.marker(validate({**KINDS[name], "simulation": SIM}))
+    return notice.marker(_experiment(name))
 
 
 def compile_kind(name: str) -> tuple[str, float, bool]:
@@ -76,10 +82,10 @@ def compile_kind(name: str) -> tuple[str, float, bool]:
     load, and whether numba compiled anything (its "numba:compile" event fires on a cache miss
     only: fjm's markers can say "compiled" where numba's cache, keyed on each source's path and
     modification time, misses, as in another checkout of the same sources)."""
-    if name in KINDS and not _marker(name).exists():
+    if name in KINDS:
         from fjm_cli.sim import precompile
 
-        precompile.start(short_name(name))  # (before numba loads here)
+        precompile.ahead(_experiment(name))  # (before numba loads here)
     from numba.core import event
 
     with event.install_recorder("numba:compile") as compiles:
@@ -104,7 +110,7 @@ def _first_run(name: str) -> float:
     else:
         from fjm_cli.sim.simulation import simulate
 
-        simulate({**KINDS[name], "simulation": SIM})
+        simulate(_experiment(name))
     return time.perf_counter() - t0
 
 
@@ -152,8 +158,7 @@ def select(wanted: list[str]) -> list[str]:
 
 
 def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
-    # (only its cache folder: warm defines no compiled function)
-    from fjm_cli.core import cache_key as _jit
+    from fjm_cli.core.cache_key import cache_dir  # (warm compiles nothing here)
 
     jobs = min(jobs, os.cpu_count() or 1)
     every = len(names) == len(KINDS) + len(BATCHES)
@@ -166,7 +171,7 @@ def run(names: list[str], jobs: int = 2, out=print) -> dict[str, float]:
         verb = f"compiling {what} into"
     else:
         verb = f"{what}: compiling {todo}, loading {len(cached)}, in"
-    out(f"fjm: {verb} {_jit.cache_dir()} ({jobs} at a time)")
+    out(f"fjm: {verb} {cache_dir()} ({jobs} at a time)")
     t0 = time.perf_counter()
     done = _warm(jobs, names)
     for name, (s, compiled) in done.items():
