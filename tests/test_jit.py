@@ -178,6 +178,54 @@ def test_the_cheap_scope_copy_makes_fewer_variables():
     assert counts[True] * 3 < counts[False], counts
 
 
+def test_inline_ir_deep_copies_each_callee_block_once():
+    """numba's own inline_ir deep-copies the callee's blocks twice, the second time only for
+    a snapshot that its callers drop; the patched one once (``core.jit._OneCopy``), with the
+    same IR (the test above). Counted, not timed."""
+    import copy
+
+    from numba.core import ir
+
+    counts = {}
+    deepcopy = copy.deepcopy
+
+    def counting(x, memo=None, *rest):
+        if isinstance(x, ir.Block):
+            counts["n"] += 1
+        return deepcopy(x, memo, *rest)
+
+    for cheap in (True, False):
+        counts["n"] = 0
+        copy.deepcopy = counting
+        try:
+            _compiled(cheap)
+        finally:
+            copy.deepcopy = deepcopy
+        counts[cheap] = counts["n"]
+    assert counts[True] > 20 and 2 * counts[True] == counts[False], counts
+
+
+def test_quick_flags_hash_and_compare_as_numbas_own():
+    """``core.jit._quick_flags``: ``values()`` of numba's compile flags is the same dict as
+    numba's own, so hashes, comparisons and the overload cache's hits are the same."""
+    from numba.core import compiler, targetconfig
+
+    _jit._quick_flags()  # as on the first compile of the process (idempotent)
+    values = targetconfig.TargetConfig.values
+    assert getattr(values, "_fjm_quick", False), "a numba fjm was not checked on?"
+    own = values._fjm_original
+    loop = _jit.loop_flags()
+    changed = compiler.Flags()
+    changed.nrt = True
+    changed.error_model = "python"
+    samples = [compiler.Flags(), loop, changed, compiler.Flags(loop)]
+    for flags in samples:
+        assert flags.values() == own(flags)
+        assert list(flags.values()) == list(own(flags))  # the same order too
+        assert hash(flags) == hash(tuple(sorted(own(flags))))
+    assert loop == compiler.Flags(loop) and loop != changed and compiler.Flags() != changed
+
+
 def test_the_scope_copy_is_installed_by_the_first_compile_only():
     """A run that loads everything from the cache does not import numba's inliner; the first
     compile installs the cheap copy before its pipeline runs."""
@@ -191,9 +239,11 @@ def test_the_scope_copy_is_installed_by_the_first_compile_only():
         "print(getattr(InlineWorker.inline_ir, '_fjm_cheap', False))\n"
         "from numba.core.codegen import CPUCodeLibrary as L\n"
         "print(getattr(L._optimize_functions, '_fjm_once', False))\n"
+        "from numba.core.targetconfig import TargetConfig as C\n"
+        "print(getattr(C.values, '_fjm_quick', False))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "True", "True"], out.stdout + out.stderr
+    assert out.stdout.split() == ["False", "True", "True", "True"], out.stdout + out.stderr
 
 
 def test_the_batched_loop_alone_is_optimised_once(tmp_path):
@@ -270,6 +320,9 @@ def test_inlined_overloads_are_typed_once_with_numbas_bits_and_the_sine_inlined(
 
     def run(own: bool) -> tuple[list[str], str, int]:
         env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / ("own" if own else "fjm"))}
+        # no helper process (fjm_cli.sim.precompile): on a busy machine it compiled fsin
+        # into the cache before this process reached it, and the check below missed it
+        env["FJM_PRECOMPILE"] = "0"
         env.pop("FJM_NUMBA_INLINE_OVERLOADS", None)
         if own:
             env["FJM_NUMBA_INLINE_OVERLOADS"] = "1"

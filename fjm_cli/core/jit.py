@@ -5,6 +5,7 @@ as divergence. No fast-math: results keep strict IEEE semantics (no FMA contract
 would make the low digits depend on the processor).
 """
 
+import copy
 import functools
 import os
 import threading
@@ -113,6 +114,30 @@ OPTIONS = {"cache": True, "error_model": "numpy", "no_cfunc_wrapper": True}
 jit = _njit(**OPTIONS)
 
 
+class _OneCopy:
+    """The ``copy`` module as ``inline_ir``'s ``copy_ir`` sees it (``_cheap_scope_copies``).
+
+    ``inline_ir`` copies the callee's IR twice: once to inline (it mutates that copy), and once
+    more, before any change, as an "unmutated copy" that it returns first and that each of its
+    callers in numba 0.59-0.68 drops (``typed_passes.InlineOverloads``,
+    ``untyped_passes.InlineInlinables``: ``_, _, _, new_blocks = ...``). The second copy is of
+    the first's blocks, so here a block this object made is handed back as it is; every other
+    object is deep-copied as before. The inlined IR is the same object for object, and its
+    copying took 7 % of a chain kind's compile."""
+
+    copy = staticmethod(copy.copy)
+
+    def __init__(self) -> None:
+        self._made: dict[int, object] = {}  # id -> block, kept alive so that ids stay unique
+
+    def deepcopy(self, x, memo=None):
+        if id(x) in self._made:
+            return x
+        out = copy.deepcopy(x, memo)
+        self._made[id(out)] = out
+        return out
+
+
 @functools.cache  # once per process
 def _cheap_scope_copies() -> None:
     """Take the quadratic copy out of numba's IR inlining (``InlineWorker.inline_ir``, as in
@@ -153,10 +178,12 @@ def _cheap_scope_copies() -> None:
         if "__deepcopy__" in ir.Scope.__dict__:  # already inside one (not seen in numba 0.68)
             return original(self, *args, **kwargs)
         ir.Scope.__deepcopy__ = scope_copy
+        inline_closurecall.copy = _OneCopy()
         try:
             return original(self, *args, **kwargs)
         finally:
             del ir.Scope.__deepcopy__
+            inline_closurecall.copy = copy
 
     inline_ir._fjm_cheap = True
     inline_ir._fjm_original = original
@@ -226,6 +253,41 @@ def _inline_overloads_typed_once() -> None:
     template._get_jit_decorator = get_jit_decorator
 
 
+@functools.cache  # once per process
+def _quick_flags() -> None:
+    """numba's compile flags read in one pass when they are hashed or compared (numba
+    0.59-0.68's ``TargetConfig.values``; ``tests/test_jit.py`` checks it).
+
+    Typing a call to an overload looks its implementation up under a key that holds the
+    current flags (``templates._get_impl``), and hashing or comparing them builds ``values()``:
+    each of some 40 options read through its property. The chain's model-neural kind did that
+    90,000 times in a first compile, 0.4 s. Here the same dict is the options' defaults updated
+    with the values set (what each property returns), so every hash, comparison and cache hit
+    is as before."""
+    if not NUMBA_CHECKED:
+        return
+    from numba.core import targetconfig
+
+    config = targetconfig.TargetConfig
+    if getattr(config.values, "_fjm_quick", False):
+        return
+    original = config.values
+    defaults: dict[type, dict] = {}
+
+    def values(self) -> dict:
+        base = defaults.get(type(self))
+        if base is None:
+            base = defaults[type(self)] = {k: o.default for k, o in self.options.items()}
+        out = dict(base)
+        out.update(self._values)
+        # a value set for a name that is not an option (never in numba): numba's own way
+        return out if len(out) == len(base) else original(self)
+
+    values._fjm_quick = True
+    values._fjm_original = original
+    config.values = values
+
+
 # the compiled functions optimised once (their numba library's name): the batched loops,
 # named BATCH_LOOP_NAME and BATCH_LOOP_NAME_<family>_<law> (fjm_cli.loops.batched.batch_loops)
 BATCH_LOOP_NAME = "batch_run"
@@ -278,13 +340,14 @@ def _one_optimisation_pipeline() -> None:
 
 
 class _OnFirstCompile(numba.core.event.Listener):
-    """Installs ``_cheap_scope_copies``, ``_inline_overloads_typed_once`` and
+    """Installs ``_cheap_scope_copies``, ``_quick_flags``, ``_inline_overloads_typed_once`` and
     ``_one_optimisation_pipeline`` when numba first compiles (its "numba:compile" event fires
     on a cache miss only): importing numba's inliner costs some 50 ms, which a run that loads
     everything from the cache need not pay."""
 
     def on_start(self, event: numba.core.event.Event) -> None:
         _cheap_scope_copies()
+        _quick_flags()
         _inline_overloads_typed_once()
         _one_optimisation_pipeline()
 
