@@ -96,9 +96,10 @@ def _outer(x):
     return _middle(x, 3) - _middle(0.5 * x, 4) + _leaf(x, 2)
 
 
-def _typed_ir(fn) -> str:
+def _typed_ir(fn, names: bool = False) -> str:
     """The typed numba IR of ``fn``'s one compilation as text: block labels by rank and
-    numba's per-compile unique ids and addresses removed (they differ between compilations)."""
+    numba's per-compile unique ids and addresses removed (they differ between compilations);
+    with ``names``, the variables renamed in the order of their first assignment instead."""
     import re
 
     from numba.core import ir
@@ -118,6 +119,8 @@ def _typed_ir(fn) -> str:
             else:
                 lines.append(str(st))
     text = re.sub(r"0x[0-9a-f]+", "0x", "\n".join(lines))
+    if names:
+        return _canonical(text)
     return re.sub(r"_v\d+_", "_v_", re.sub(r"\$\d+", "$", text))
 
 
@@ -203,6 +206,58 @@ def test_inline_ir_deep_copies_each_callee_block_once():
             copy.deepcopy = deepcopy
         counts[cheap] = counts["n"]
     assert counts[True] > 20 and 2 * counts[True] == counts[False], counts
+
+
+def _canonical(text: str) -> str:
+    """``text`` with every assigned variable renamed by its order of first assignment."""
+    import re
+
+    names: dict[str, str] = {}
+    for line in text.splitlines():
+        m = re.match(r"([^\s=]+) = ", line)
+        if m and m.group(1) not in names:
+            names[m.group(1)] = f"v{len(names)}"
+    pattern = "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True))
+    return re.sub(rf"(?<![\w.$])({pattern})(?![\w.$])", lambda m: names[m.group(1)], text)
+
+
+def test_an_inlined_function_runs_the_untyped_passes_once():
+    """``core.jit._untyped_callees_once``: numba's untyped pipeline runs once per inlined
+    function, not once per call site, and the typed IR is numba's own statement for statement
+    (the variables' names differ: the call sites share one function identity)."""
+    from numba.core import inline_closurecall
+
+    _jit._cheap_scope_copies()
+    _jit._untyped_callees_once()
+    worker = inline_closurecall.InlineWorker
+    patched = worker.inline_function
+    assert getattr(patched, "_fjm_once", False), "a numba fjm was not checked on?"
+    runs = worker.run_untyped_passes
+    out = {}
+    for once in (True, False):
+        called: list[str] = []
+
+        def counting(self, func, enable_ssa=False, called=called):
+            called.append(func.__name__)
+            return runs(self, func, enable_ssa)
+
+        worker.run_untyped_passes = counting
+        _jit.UNTYPED_KEPT.clear()  # the tests above inlined the same functions
+        if not once:
+            worker.inline_function = patched._fjm_original
+        try:
+            fn = njit(_outer)
+            value = fn(1.7)
+            out[once] = (_typed_ir(fn, names=True), value, sorted(called))
+        finally:
+            worker.inline_function = patched
+            worker.run_untyped_passes = runs
+    (text, value, called), (own_text, own_value, own_called) = out[True], out[False]
+    assert called == ["_leaf", "_middle"], called
+    assert len(own_called) > len(called) and set(own_called) == set(called), own_called
+    assert text.count("block ") > 20 and "_leaf" in _typed_ir(fn)
+    assert text == own_text
+    assert value == own_value
 
 
 def test_quick_flags_hash_and_compare_as_numbas_own():

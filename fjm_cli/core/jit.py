@@ -253,6 +253,77 @@ def _inline_overloads_typed_once() -> None:
     template._get_jit_decorator = get_jit_decorator
 
 
+# the compile flags that numba's untyped passes read (0.59-0.68: the pipeline's definition,
+# untyped_passes, inline_closurecall and ir_utils), but for enable_ssa, which
+# run_untyped_passes sets, and those of lifted with-blocks (transforms)
+_UNTYPED_FLAGS = (
+    "no_rewrites", "auto_parallel", "enable_looplift", "enable_pyobject", "force_pyobject",
+    "dbg_extend_lifetimes",
+)  # fmt: skip
+
+
+# what _untyped_callees_once keeps: key -> (the function, its untyped IR)
+UNTYPED_KEPT: dict[tuple, tuple] = {}
+
+
+@functools.cache
+def _has_with(function) -> bool:
+    import dis
+
+    return any("WITH" in ins.opname for ins in dis.get_instructions(function))
+
+
+@functools.cache  # once per process
+def _untyped_callees_once() -> None:
+    """Run numba's untyped pipeline on an always-inlined function once per process, not once
+    per call site (numba 0.59-0.68's ``InlineWorker.inline_function``; ``tests/test_jit.py``
+    checks it).
+
+    To inline a function at numba-IR level (``jit_inline``), numba translates its bytecode and
+    runs the untyped passes over it, the inlining of its own callees included, at every call
+    site, then hands the result to ``inline_ir``, which copies it before changing anything (as
+    numba itself relies on for overloads, whose IR it keeps and inlines many times). The
+    chain's model-neural kind did that 79 times for 23 functions, 1.5 s of its compile. Here
+    the IR is kept per function, and for the same flags that those passes read
+    (``_UNTYPED_FLAGS``), locals and pipeline; a call site that finds it sets on its caller's
+    flags what the pipeline would (``enable_ssa``, off). A function with a ``with`` block
+    (lifted with other flags) takes numba's own way. Each
+    site still gets its own copy, with its own variable names; the machine code and the bits
+    are the same (docs/speed.md)."""
+    if not NUMBA_CHECKED:
+        return
+    from numba.core import inline_closurecall
+
+    worker = inline_closurecall.InlineWorker
+    if getattr(worker.inline_function, "_fjm_once", False):
+        return
+    original = worker.inline_function
+    kept = UNTYPED_KEPT
+
+    def inline_function(self, caller_ir, block, i, function, arg_typs=None):
+        if _has_with(function):  # lifted with-blocks read more flags: numba's own way
+            return original(self, caller_ir, block, i, function, arg_typs)
+        key = (
+            # (numba makes a target context per set of flags; only with-lifting reads it)
+            id(function), id(self.typingctx), type(self.targetctx), type(self.pipeline),
+            repr(sorted((self.locals or {}).items())),
+            repr([getattr(self.flags, name) for name in _UNTYPED_FLAGS]),
+        )  # fmt: skip
+        found = kept.get(key)
+        if found is None:
+            callee_ir = self.run_untyped_passes(function)
+            kept[key] = (function, callee_ir)  # the function is kept alive: its id stays its own
+        else:
+            callee_ir = found[1]
+            self.flags.enable_ssa = False  # as run_untyped_passes leaves its caller's flags
+        freevars = function.__code__.co_freevars
+        return self.inline_ir(caller_ir, block, i, callee_ir, freevars, arg_typs=arg_typs)
+
+    inline_function._fjm_once = True
+    inline_function._fjm_original = original
+    worker.inline_function = inline_function
+
+
 @functools.cache  # once per process
 def _quick_flags() -> None:
     """numba's compile flags read in one pass when they are hashed or compared (numba
@@ -340,13 +411,14 @@ def _one_optimisation_pipeline() -> None:
 
 
 class _OnFirstCompile(numba.core.event.Listener):
-    """Installs ``_cheap_scope_copies``, ``_quick_flags``, ``_inline_overloads_typed_once`` and
-    ``_one_optimisation_pipeline`` when numba first compiles (its "numba:compile" event fires
-    on a cache miss only): importing numba's inliner costs some 50 ms, which a run that loads
-    everything from the cache need not pay."""
+    """Installs ``_cheap_scope_copies``, ``_untyped_callees_once``, ``_quick_flags``,
+    ``_inline_overloads_typed_once`` and ``_one_optimisation_pipeline`` when numba first
+    compiles (its "numba:compile" event fires on a cache miss only): importing numba's inliner
+    costs some 50 ms, which a run that loads everything from the cache need not pay."""
 
     def on_start(self, event: numba.core.event.Event) -> None:
         _cheap_scope_copies()
+        _untyped_callees_once()
         _quick_flags()
         _inline_overloads_typed_once()
         _one_optimisation_pipeline()
