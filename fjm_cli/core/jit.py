@@ -287,9 +287,9 @@ def _untyped_callees_once() -> None:
     the IR is kept per function, and for the same flags that those passes read
     (``_UNTYPED_FLAGS``), locals and pipeline; a call site that finds it sets on its caller's
     flags what the pipeline would (``enable_ssa``, off). A function with a ``with`` block
-    (lifted with other flags) takes numba's own way. Each
-    site still gets its own copy, with its own variable names; the machine code and the bits
-    are the same (docs/speed.md)."""
+    (lifted with other flags) takes numba's own way. Each site still gets its own copy; the
+    sites share one function identity, so the inlined variables' names differ from numba's,
+    but the statements, the machine code and the bits are the same (docs/speed.md)."""
     if not NUMBA_CHECKED:
         return
     from numba.core import inline_closurecall
@@ -301,7 +301,7 @@ def _untyped_callees_once() -> None:
     kept = UNTYPED_KEPT
 
     def inline_function(self, caller_ir, block, i, function, arg_typs=None):
-        if _has_with(function):  # lifted with-blocks read more flags: numba's own way
+        if self.flags is None or _has_with(function):  # (with-lifting reads more flags)
             return original(self, caller_ir, block, i, function, arg_typs)
         key = (
             # (numba makes a target context per set of flags; only with-lifting reads it)
