@@ -130,6 +130,9 @@ def _compiled(cheap: bool):
     from numba.core import inline_closurecall
 
     _jit._cheap_scope_copies()  # as on the first compile of the process (idempotent)
+    # each compile inlines from scratch (core.jit._untyped_callees_once would otherwise reuse
+    # the untyped IR of a compile before it, and skip its nested inlining)
+    _jit.UNTYPED_KEPT.clear()
     worker = inline_closurecall.InlineWorker
     patched = worker.inline_ir
     assert getattr(patched, "_fjm_cheap", False), (
