@@ -471,3 +471,91 @@ def test_a_callee_gets_its_cpython_wrapper_only_when_python_calls_it(tmp_path):
     shutil.rmtree(tmp_path / "cache")
     assert _wrapper_run(tmp_path, "outer")[0][2] is False
     assert _wrapper_run(tmp_path, "outer2")[0] == ["outer2", 6.0, False, ["outer2"]]
+
+
+# --- no machine code for a callee of compiled callers (core.jit._callees_linked_only) ---------
+
+_LINK_MODULE = """
+from fjm_cli.core.jit import jit
+
+@jit
+def inner(x):
+    s = 0.0
+    for i in range(5):
+        s += (x + i) * (x - i)
+    return s
+
+@jit
+def noisy(x):
+    print("noisy", x)  # reads the function's environment
+    return x + 1.0
+
+@jit
+def outer(x):
+    return inner(x) * 2.0 + noisy(x)
+
+@jit
+def outer2(x):
+    return inner(x) - noisy(x)
+"""
+
+
+def _link_run(tmp_path: Path, call: str, numbas_way: bool = False) -> dict:
+    code = (
+        "import json, sys\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "from numba.core import codegen\n"
+        "from fjm_cli.core import jit as J\n"
+        "added, kinds = [], {}\n"
+        "own_add = codegen.JITCPUCodegen._add_module\n"
+        "def add(self, module):\n"
+        "    added.append(module.name)\n"
+        "    return own_add(self, module)\n"
+        "codegen.JITCPUCodegen._add_module = add\n"
+        "own_serialize = codegen.CPUCodeLibrary.serialize_using_object_code\n"
+        "def serialize(self):\n"
+        "    out = own_serialize(self)\n"
+        "    kinds[out[0]] = out[1]\n"
+        "    return out\n"
+        "codegen.CPUCodeLibrary.serialize_using_object_code = serialize\n"
+        "import linkmod as m\n"
+        f"f = m.{call}\n"
+        "value = f(2.0)\n"
+        "print(json.dumps({'value': value, 'added': added, 'kinds': kinds}))\n"
+    )
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache"), "FJM_PRECOMPILE": "0"}
+    env.pop("FJM_CALLEE_MACHINE_CODE", None)
+    if numbas_way:
+        env["FJM_CALLEE_MACHINE_CODE"] = "1"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300, check=False)  # fmt: skip
+    assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
+    lines = out.stdout.strip().splitlines()
+    return {**json.loads(lines[-1]), "printed": lines[:-1]}
+
+
+def test_a_callee_of_compiled_callers_gets_no_machine_code(tmp_path):
+    """In fresh caches: the callees ``inner`` and ``noisy`` never enter numba's JIT and are
+    cached as their IR for linking, where numba's way (``FJM_CALLEE_MACHINE_CODE=1``) emits
+    and caches their machine code; the caller's value and print are the same; a new caller
+    links them from the cache; and ``noisy``'s print, which reads its numba environment,
+    works from a fresh compile, from the cache and in that new caller."""
+    assert _jit.NUMBA_CHECKED, "a numba release _callees_linked_only was not checked on"
+    (tmp_path / "linkmod.py").write_text(_LINK_MODULE)
+    expected = 2.0 * sum((2.0 + i) * (2.0 - i) for i in range(5)) + 3.0
+    numbas = _link_run(tmp_path, "outer", numbas_way=True)
+    shutil.rmtree(tmp_path / "cache")
+    ours = _link_run(tmp_path, "outer")
+    for run in (numbas, ours):
+        assert run["value"] == expected and run["printed"] == ["noisy 2.0"], run
+    assert set(numbas["added"]) == {"nrt", "inner", "noisy", "outer"}, numbas["added"]
+    assert set(ours["added"]) == {"nrt", "outer"}, ours["added"]  # (nrt: numba's runtime)
+    assert numbas["kinds"] == {"inner": "object", "noisy": "object", "outer": "object"}
+    assert ours["kinds"] == {"inner": _jit.LINK_ONLY, "noisy": _jit.LINK_ONLY, "outer": "object"}
+    # from the cache: the caller loads, and a new caller links the callees' cached IR
+    again = _link_run(tmp_path, "outer")
+    assert again["value"] == expected and again["printed"] == ["noisy 2.0"], again
+    assert again["kinds"] == {}, again  # nothing compiled
+    new = _link_run(tmp_path, "outer2")
+    assert new["value"] == sum((2.0 + i) * (2.0 - i) for i in range(5)) - 3.0, new
+    assert new["printed"] == ["noisy 2.0"] and new["kinds"] == {"outer2": "object"}, new

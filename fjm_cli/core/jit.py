@@ -30,7 +30,9 @@ warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 # on others numba's own code runs, slower and with the same bits
 NUMBA_CHECKED = (0, 59) <= numba.version_info[:2] <= (0, 68)
 
-_compiling = threading.local()  # .depth: how many of fjm's compiles this thread is inside
+# .depth: how many of fjm's compiles this thread is inside; .callee: the function compiled for
+# compiled callers only, in the innermost of them (None at depth 0)
+_compiling = threading.local()
 
 
 class Dispatcher(CPUDispatcher):
@@ -59,10 +61,13 @@ class Dispatcher(CPUDispatcher):
         try:
             with global_compiler_lock:  # the target options are read under it
                 self.targetoptions["no_cpython_wrapper"] = depth > 0
+                outer = getattr(_compiling, "callee", None)
+                _compiling.callee = self.py_func if depth > 0 else None  # _callees_linked_only
                 try:
                     entry = super().compile(sig)
                 finally:
                     del self.targetoptions["no_cpython_wrapper"]
+                    _compiling.callee = outer
                 return self._with_wrapper(sig) if depth == 0 else entry
         finally:
             _compiling.depth = depth
@@ -408,6 +413,110 @@ def _one_optimisation_pipeline() -> None:
     optimize_functions._fjm_once = True
     optimize_functions._fjm_original = original
     library._optimize_functions = optimize_functions
+
+
+# how _callees_linked_only serialises a callee's library in numba's cache: its IR for linking
+LINK_ONLY = "fjm-link"
+
+
+@functools.cache  # once per process
+def _callees_linked_only() -> None:
+    """Emit no machine code for a function compiled for compiled callers only (numba 0.59-0.68's
+    ``CPUCodeLibrary``; ``tests/test_jit.py`` checks it).
+
+    numba finalises each compiled function's library on its own: after LLVM's module passes it
+    adds the module to its JIT, which emits the function's machine code, and caches that object
+    code beside the IR. A caller never calls that code: it links the callee's IR into its own
+    module (``_get_module_for_linking``), where LLVM inlines or emits it again, and fjm's
+    ``Dispatcher`` gives such a callee no Python wrapper, so nothing else can call it either.
+    Emitting it took 7-13 % of a kind's first compile (0.9 s of the chain's model-neural kind,
+    0.7 s of the paper's). So the library of a function that ``Dispatcher`` compiles for
+    compiled callers (``_compiling.callee``) is optimised as before and marked finalised
+    without entering the JIT, and is cached as its IR for linking (``LINK_ONLY``), which a load
+    reads back the same way. The JIT's emission changed that IR in place (LLVM's code
+    generation prepares it: strength reduction, address sinking), and numba then linked the
+    prepared IR into the callers; now they link the IR as the module passes left it. So the
+    loops' machine code differs; the bits cannot (no fast-math: no LLVM pass may change a
+    floating-point result), and the loops ran within the noise (docs/speed.md). A callee's
+    environment pointer (``set_env``, read by a ``print``, say) is set by the first library
+    that defines it in the JIT, a caller, as when numba loads a caller from its cache. A
+    Python call of such a function compiles it again with its wrapper
+    (``Dispatcher._with_wrapper``). ``FJM_CALLEE_MACHINE_CODE=1`` keeps numba's way for new
+    compiles (the cache does not tell the two apart: they give the same bits); loads of
+    ``LINK_ONLY`` entries work either way."""
+    if not NUMBA_CHECKED:
+        return
+    import llvmlite.binding as ll
+    from numba.core import codegen, typed_passes
+    from numba.core.environment import lookup_environment
+
+    library = codegen.CPUCodeLibrary
+    if getattr(library._finalize_final_module, "_fjm_linked", False):
+        return
+    finalize_original = library._finalize_final_module
+    serialize_original = library.serialize_using_object_code
+    unserialize_original = library._unserialize.__func__
+    set_env_original = codegen.JITCPUCodegen.set_env
+    lowering_original = typed_passes.NativeLowering.run_pass
+    mark = os.environ.get("FJM_CALLEE_MACHINE_CODE") != "1"
+
+    def run_pass(self, state) -> bool:
+        if mark and state.func_id.func is getattr(_compiling, "callee", None):
+            if state.library is None:  # made here as numba's run_pass would (0.59-0.68)
+                state.library = state.targetctx.codegen().create_library(
+                    state.func_id.func_qualname
+                )
+                state.library.enable_object_caching()
+            state.library._fjm_link_only = True
+        return lowering_original(self, state)
+
+    def finalize_final_module(self) -> None:
+        if not getattr(self, "_fjm_link_only", False):
+            finalize_original(self)
+            if not isinstance(self._codegen, codegen.JITCPUCodegen):
+                return
+            # the environments of linked callees that never entered the JIT
+            for gv in self._final_module.global_variables:
+                env = lookup_environment(gv.name) if gv.name.startswith("_ZN08NumbaEnv") else None
+                if env is not None:
+                    self._codegen.set_env(gv.name, env)
+            return
+        # numba's checks, without the JIT
+        self._finalize_dynamic_globals()
+        self._verify_declare_only_symbols()
+        self._finalized = True
+
+    def serialize_using_object_code(self) -> tuple:
+        if not getattr(self, "_fjm_link_only", False):
+            return serialize_original(self)
+        self._ensure_finalized()
+        return (self.name, LINK_ONLY, self._get_module_for_linking().as_bitcode())
+
+    def unserialize(cls, codegen, state):
+        name, kind, data = state
+        if kind != LINK_ONLY:
+            return unserialize_original(cls, codegen, state)
+        self = codegen.create_library(name)
+        self._final_module = self._shared_module = ll.parse_bitcode(data)
+        self._fjm_link_only = True
+        self._finalize_final_module()
+        return self
+
+    def set_env(self, env_name: str, env) -> None:
+        if self._engine.get_global_value_address(env_name):
+            set_env_original(self, env_name, env)
+        # else: a callee's, in no library of the JIT yet; the caller that links it sets it
+
+    finalize_final_module._fjm_linked = True
+    finalize_final_module._fjm_original = finalize_original
+    typed_passes.NativeLowering.run_pass = run_pass
+    library.serialize_using_object_code = serialize_using_object_code
+    library._unserialize = classmethod(unserialize)
+    codegen.JITCPUCodegen.set_env = set_env
+    library._finalize_final_module = finalize_final_module
+
+
+_callees_linked_only()  # now: a cache load of a callee may come before any compile
 
 
 class _OnFirstCompile(numba.core.event.Listener):
