@@ -521,9 +521,16 @@ def _link_run(tmp_path: Path, call: str, numbas_way: bool = False) -> dict:
         "import linkmod as m\n"
         f"f = m.{call}\n"
         "value = f(2.0)\n"
-        "print(json.dumps({'value': value, 'added': added, 'kinds': kinds}))\n"
+        "def optimised(f):  # LLVM's module passes ran on its library (the pass timings)\n"
+        "    return any(name.startswith('Module passes (full')\n"
+        "               for cres in f.overloads.values()\n"
+        "               for name, _ in cres.library.recorded_timings)\n"
+        "optimised = [n for n in ('inner', 'noisy', 'outer') if optimised(getattr(m, n))]\n"
+        "print(json.dumps({'value': value, 'added': added, 'kinds': kinds,\n"
+        "                  'optimised': optimised}))\n"
     )
-    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache"), "FJM_PRECOMPILE": "0"}
+    env = {**os.environ, "FJM_CACHE_DIR": str(tmp_path / "cache"), "FJM_PRECOMPILE": "0",
+           "NUMBA_LLVM_PASS_TIMINGS": "1"}  # fmt: skip
     env.pop("FJM_CALLEE_MACHINE_CODE", None)
     if numbas_way:
         env["FJM_CALLEE_MACHINE_CODE"] = "1"
@@ -535,12 +542,16 @@ def _link_run(tmp_path: Path, call: str, numbas_way: bool = False) -> dict:
 
 
 def test_a_callee_of_compiled_callers_gets_no_machine_code(tmp_path):
-    """In fresh caches: the callees ``inner`` and ``noisy`` never enter numba's JIT and are
-    cached as their IR for linking, where numba's way (``FJM_CALLEE_MACHINE_CODE=1``) emits
-    and caches their machine code; the caller's value and print are the same; a new caller
-    links them from the cache; and ``noisy``'s print, which reads its numba environment,
-    works from a fresh compile, from the cache and in that new caller."""
+    """In fresh caches: the callees ``inner`` and ``noisy`` get no module passes of their own,
+    never enter numba's JIT and are cached as their IR for linking, where numba's way
+    (``FJM_CALLEE_MACHINE_CODE=1``) optimises each module, emits and caches their machine
+    code; the caller's value and print are the same; a new caller links them from the cache;
+    and ``noisy``'s print, which reads its numba environment, works from a fresh compile,
+    from the cache and in that new caller."""
     assert _jit.NUMBA_CHECKED, "a numba release _callees_linked_only was not checked on"
+    from numba.core.codegen import CPUCodeLibrary
+
+    assert CPUCodeLibrary._finalize_final_module._fjm_linked  # installed as core.jit is imported
     (tmp_path / "linkmod.py").write_text(_LINK_MODULE)
     expected = 2.0 * sum((2.0 + i) * (2.0 - i) for i in range(5)) + 3.0
     numbas = _link_run(tmp_path, "outer", numbas_way=True)
@@ -550,6 +561,8 @@ def test_a_callee_of_compiled_callers_gets_no_machine_code(tmp_path):
         assert run["value"] == expected and run["printed"] == ["noisy 2.0"], run
     assert set(numbas["added"]) == {"nrt", "inner", "noisy", "outer"}, numbas["added"]
     assert set(ours["added"]) == {"nrt", "outer"}, ours["added"]  # (nrt: numba's runtime)
+    assert numbas["optimised"] == ["inner", "noisy", "outer"], numbas["optimised"]
+    assert ours["optimised"] == ["outer"], ours["optimised"]
     assert numbas["kinds"] == {"inner": "object", "noisy": "object", "outer": "object"}
     assert ours["kinds"] == {"inner": _jit.LINK_ONLY, "noisy": _jit.LINK_ONLY, "outer": "object"}
     # from the cache: the caller loads, and a new caller links the callees' cached IR

@@ -421,29 +421,32 @@ LINK_ONLY = "fjm-link"
 
 @functools.cache  # once per process
 def _callees_linked_only() -> None:
-    """Emit no machine code for a function compiled for compiled callers only (numba 0.59-0.68's
-    ``CPUCodeLibrary``; ``tests/test_jit.py`` checks it).
+    """Neither module passes nor machine code of its own for a function compiled for compiled
+    callers only (numba 0.59-0.68's ``CPUCodeLibrary``; ``tests/test_jit.py`` checks it).
 
-    numba finalises each compiled function's library on its own: after LLVM's module passes it
-    adds the module to its JIT, which emits the function's machine code, and caches that object
-    code beside the IR. A caller never calls that code: it links the callee's IR into its own
-    module (``_get_module_for_linking``), where LLVM inlines or emits it again, and fjm's
-    ``Dispatcher`` gives such a callee no Python wrapper, so nothing else can call it either.
-    Emitting it took 7-13 % of a kind's first compile (0.9 s of the chain's model-neural kind,
-    0.7 s of the paper's). So the library of a function that ``Dispatcher`` compiles for
-    compiled callers (``_compiling.callee``) is optimised as before and marked finalised
-    without entering the JIT, and is cached as its IR for linking (``LINK_ONLY``), which a load
-    reads back the same way. The JIT's emission changed that IR in place (LLVM's code
-    generation prepares it: strength reduction, address sinking), and numba then linked the
-    prepared IR into the callers; now they link the IR as the module passes left it. So the
-    loops' machine code differs; the bits cannot (no fast-math: no LLVM pass may change a
-    floating-point result), and the loops ran within the noise (docs/speed.md). A callee's
-    environment pointer (``set_env``, read by a ``print``, say) is set by the first library
-    that defines it in the JIT, a caller, as when numba loads a caller from its cache. A
-    Python call of such a function compiles it again with its wrapper
-    (``Dispatcher._with_wrapper``). ``FJM_CALLEE_MACHINE_CODE=1`` keeps numba's way for new
-    compiles (the cache does not tell the two apart: they give the same bits); loads of
-    ``LINK_ONLY`` entries work either way."""
+    numba finalises each compiled function's library on its own: it runs LLVM's module passes
+    over it, adds it to its JIT, which emits the function's machine code, and caches that
+    object code beside the IR. A caller never calls that code: it links the callee's IR into
+    its own module (``_get_module_for_linking``) and runs the module passes again over the
+    whole, where LLVM inlines the callee or emits it once more; and fjm's ``Dispatcher`` gives
+    such a callee no Python wrapper, so nothing else calls it either. The callees' module
+    passes and machine code took 12-25 % of a kind's first compile (0.9 s and 0.9 s of the
+    chain's model-neural kind, 0.65 s and 0.7 s of the paper's). So the library of a function
+    that ``Dispatcher`` compiles for compiled callers (``_compiling.callee``) keeps numba's
+    function passes, run as each module is added, and is then marked finalised without its
+    module passes and without entering the JIT; it is cached as its IR for linking
+    (``LINK_ONLY``), which a load reads back the same way. A batched loop's part
+    (``one_pipeline``: no function passes) keeps its module passes. The callers' module passes
+    now start from the callees' IR after the function passes, where numba's started from the
+    IR that the JIT's emission had left (it changes it in place: code generation prepares it,
+    strength reduction, address sinking). So the loops' machine code differs; the bits cannot
+    (no fast-math: no LLVM pass may change a floating-point result), and the loops ran as fast
+    or faster (docs/speed.md). A callee's environment pointer (``set_env``, read by a
+    ``print``, say) is set by the first library that defines it in the JIT, a caller, as when
+    numba loads a caller from its cache. A Python call of such a function compiles it again
+    with its wrapper (``Dispatcher._with_wrapper``). ``FJM_CALLEE_MACHINE_CODE=1`` keeps
+    numba's way for new compiles (the cache does not tell the two apart: they give the same
+    bits); loads of ``LINK_ONLY`` entries work either way."""
     if not NUMBA_CHECKED:
         return
     import llvmlite.binding as ll
@@ -454,6 +457,7 @@ def _callees_linked_only() -> None:
     if getattr(library._finalize_final_module, "_fjm_linked", False):
         return
     finalize_original = library._finalize_final_module
+    optimize_original = library._optimize_final_module
     serialize_original = library.serialize_using_object_code
     unserialize_original = library._unserialize.__func__
     set_env_original = codegen.JITCPUCodegen.set_env
@@ -469,6 +473,10 @@ def _callees_linked_only() -> None:
                 state.library.enable_object_caching()
             state.library._fjm_link_only = True
         return lowering_original(self, state)
+
+    def optimize_final_module(self) -> None:
+        if not getattr(self, "_fjm_link_only", False) or one_pipeline(self.name):
+            optimize_original(self)
 
     def finalize_final_module(self) -> None:
         if not getattr(self, "_fjm_link_only", False):
@@ -513,6 +521,7 @@ def _callees_linked_only() -> None:
     library.serialize_using_object_code = serialize_using_object_code
     library._unserialize = classmethod(unserialize)
     codegen.JITCPUCodegen.set_env = set_env
+    library._optimize_final_module = optimize_final_module
     library._finalize_final_module = finalize_final_module
 
 
