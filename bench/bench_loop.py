@@ -6,10 +6,11 @@ ITAE as an extra state. Times are measured in this one run, on this machine; the
 matters is the ratio. The loop is also timed against a baseline version of fjm (the git
 revision FJM_BENCH_BASELINE, default a472f22: the loop before controllers became parts), run
 from an extracted copy in a subprocess of this same run, alternating with this version.
-It also times the two-link chains against the single link, and, in fresh numba caches, the
-first ``fjm run`` before and after compiling at install, with the compile time of each kind,
-and the first runs of the paper's and the chain's CNN in one process against two (the helper
-process of a first compile, fjm_cli.sim.precompile).
+It also times the two-link chains against the single link (in this process, and again in five
+fresh ones: the median per run), and, in fresh numba caches, the first ``fjm run`` before and
+after compiling at install, with the compile time of each kind, and the first runs of the
+paper's and the chain's CNN in one process against two (the helper process of a first
+compile, fjm_cli.sim.precompile).
 Writes results/bench/loop.json.
 """
 
@@ -182,6 +183,40 @@ def time_chains() -> list[dict]:
     return out
 
 
+CHAINS_IN_A_PROCESS = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import contextlib, io
+import bench_loop
+with contextlib.redirect_stdout(io.StringIO()):
+    rows = bench_loop.time_chains()
+print(json.dumps([row["ratio_per_step"] for row in rows]))
+"""
+
+
+def time_chains_in_processes(processes: int = 5) -> list[dict]:
+    """``time_chains`` again in fresh processes (the loops from the cache): one process's
+    ratio is one draw, since the chain's time moves by up to 1.5x from one process to the next
+    while the single link's holds (docs/speed.md); the median of the draws per run."""
+    draws = []
+    for _ in range(processes):
+        out = subprocess.run(
+            [sys.executable, "-c", CHAINS_IN_A_PROCESS, str(Path(__file__).parent)],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        draws.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    out = []
+    for i, (label, _, _) in enumerate(CHAIN_RUNS):
+        ratios = sorted(d[i] for d in draws)
+        median = statistics.median(ratios)
+        out.append({"run": label, "ratio_per_step": ratios, "median": median})
+        print(
+            f"{label}: per step in {processes} processes "
+            f"{' / '.join(f'{r:.2f}' for r in ratios)}x, median {median:.2f}x (target <= 3x)"
+        )
+    return out
+
+
 def time_plugin(rounds: int = 5) -> dict:
     """The motor PD as a plugin (examples/controllers/pd.py) against the built-in kind pd, the
     paper's 300,000 steps, timed alternately in this process (target <= 1.1x)."""
@@ -307,6 +342,7 @@ def main() -> None:
             f"vs {versus['itae_baseline']:.10f}"
         )
     chains = time_chains()
+    chains_in_processes = time_chains_in_processes()
     plugin = time_plugin()
     first = time_first_runs()
     first["helper"] = time_helper()
@@ -314,6 +350,7 @@ def main() -> None:
         "plugin_pd": plugin,
         "first_runs": first,
         "chain": chains,
+        "chain_in_processes": chains_in_processes,
         "versus_baseline": versus,
         "compiled_loop_s": compiled,
         "compiled_loop_median_s": median,
